@@ -1,0 +1,576 @@
+"""``FleetParallelEnv``: the fleet as a PettingZoo ``ParallelEnv`` (DESIGN §3–§4).
+
+One agent per vehicle. Each step every vehicle applies its input u (saturated to U), broadcasts its
+predicted trajectory to its followers through the :class:`~drhc_env.network.Network`, and receives
+the newest plans of its leaders with their ages. Rewards are minus each vehicle's stage cost.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from drhc_env.episode_log import EpisodeLog
+from drhc_env.models import VehicleModel
+from drhc_env.network import (
+    BernoulliLoss,
+    FaultSchedule,
+    GilbertElliottLoss,
+    LinkSettings,
+    LossModel,
+    Network,
+    NoLoss,
+    default_packet_bytes,
+)
+from drhc_env.scenarios import ScenarioConfig, load_scenario
+from drhc_env.scenarios.config import LossConfig
+from drhc_env.spaces import action_space, observation_space, project_shares
+from drhc_env.spec import AgentSpec
+from drhc_env.targets import TargetTrack
+
+ACTION_MODES = ("plan", "u")
+
+
+def _weights(m: np.ndarray) -> np.ndarray:
+    """A penalty matrix as its diagonal when it is diagonal (cheaper quadratic forms)."""
+    return np.diag(m).copy() if np.count_nonzero(m - np.diag(np.diag(m))) == 0 else m
+
+
+def _quadratic(d: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """‖d‖²_W along the last axis; ``w`` is a diagonal (1-D) or a full matrix."""
+    out: np.ndarray = (d * d) @ w if w.ndim == 1 else ((d @ w) * d).sum(axis=-1)
+    return out
+
+
+def _loss_model(cfg: LossConfig) -> LossModel:
+    if cfg.kind == "bernoulli":
+        return BernoulliLoss(cfg.p)
+    if cfg.kind == "gilbert_elliott":
+        return GilbertElliottLoss(cfg.p_good_bad, cfg.p_bad_good, cfg.loss_good, cfg.loss_bad)
+    return NoLoss()
+
+
+class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
+    """A fleet of vehicles cooperating over a delayed, lossy, bandwidth-limited network.
+
+    Args:
+        scenario: A :class:`ScenarioConfig`, a shipped scenario name or a path to a TOML file.
+        render_mode: ``None``, ``"rgb_array"`` (uint8 H×W×3 frames) or ``"human"`` (a window).
+        action_mode: ``"plan"`` — each action is ``{"u", "plan", "alloc"}``; ``"u"`` — each
+            action is the input only, and the env broadcasts a model-based extrapolation: the plan
+            obtained by holding u constant over the horizon from the current state.
+        max_cycles: Truncate after this many steps (default: the scenario duration).
+        **overrides: Scenario overrides (see :data:`drhc_env.scenarios.OVERRIDES`).
+
+    Out-of-range inputs are saturated to U (the actuator's physical behaviour); NaN/inf values
+    or wrong shapes raise ``ValueError`` naming the agent. Bandwidth shares are projected onto
+    {s ≥ 0, Σ s ≤ 1}; ``network_stats()["alloc_projected"]`` counts how often.
+    """
+
+    metadata = {
+        "name": "drhc_fleet_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 10,
+        "is_parallelizable": True,
+    }
+
+    def __init__(
+        self,
+        scenario: ScenarioConfig | str = "formation_lti_3",
+        render_mode: str | None = None,
+        action_mode: str = "plan",
+        max_cycles: int | None = None,
+        **overrides: Any,
+    ) -> None:
+        cfg = (
+            scenario
+            if isinstance(scenario, ScenarioConfig) and not overrides
+            else load_scenario(scenario.name if isinstance(scenario, ScenarioConfig) else scenario,
+                               **overrides)
+        )
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']},"
+                f" got {render_mode!r}"
+            )
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {action_mode!r}")
+        self.config = cfg
+        self.render_mode = render_mode
+        self.action_mode = action_mode
+        self.model: VehicleModel = cfg.make_model()
+        self.n_vehicles = nv = cfg.n_vehicles
+        self.dt = cfg.timing.dt
+        self.horizon_steps = cfg.timing.horizon_steps
+        self.max_steps = cfg.timing.episode_steps if max_cycles is None else int(max_cycles)
+        self.possible_agents = [f"vehicle_{i + 1}" for i in range(nv)]
+        self.agents: list[str] = []
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._stepper = self.model.make_stepper(self.dt)
+        n, h = self.model.n, self.horizon_steps + 1
+        self._plan_shape = (h, n)
+
+        # Links: (follower, leader) arcs; the leader sends its plan to the follower.
+        graph = cfg.graph
+        self.graph = graph
+        arcs = graph.arc_array()
+        self._recv, self._send = arcs[:, 0], arcs[:, 1]
+        slots = cfg.formation.slots
+        zero = np.zeros_like(slots[0])
+        self._link_offset = np.array(
+            [self.model.state_from_motion(slots[i] - slots[j], zero) for i, j in arcs]
+        ).reshape(len(arcs), n)
+        # x^i − x^j for every link as one product: +1 at the follower, −1 at the leader.
+        self._incidence = np.zeros((len(arcs), nv))
+        self._incidence[np.arange(len(arcs)), self._recv] += 1.0
+        self._incidence[np.arange(len(arcs)), self._send] -= 1.0
+        self._receives = np.ascontiguousarray((self._incidence > 0).T.astype(float))
+        self._lmax = max(graph.max_leaders, 1)
+        self._fmax = max(graph.max_followers, 1)
+        # (vehicle, leader slot) -> link index, and the inverse, for batched observations.
+        self._leader_link = np.full((nv, self._lmax), -1, dtype=np.intp)
+        for i in range(nv):
+            for s, j in enumerate(graph.leaders(i)):
+                self._leader_link[i, s] = int(np.flatnonzero((self._recv == i) & (self._send == j))[0])
+        net = cfg.network
+        packet = net.packet_bytes or default_packet_bytes(self._plan_shape)
+        self.network = Network(
+            arcs,
+            nv,
+            self._plan_shape,
+            LinkSettings(
+                self.dt, net.channel, net.delay, packet, net.bandwidth, net.jitter_steps,
+                net.max_delay_steps,
+            ),
+            FaultSchedule(nv, cfg.faults),
+            _loss_model(net.loss),
+            _loss_model(net.loss),
+        )
+        self._follower_link = np.full((nv, self._fmax), -1, dtype=np.intp)
+        for l in range(len(arcs)):
+            self._follower_link[self._send[l], self.network.follower_slot[l]] = l
+        self._follower_exists = (self._follower_link >= 0).astype(float)
+        self._uniform_followers = bool(self._follower_exists.all())
+        self._obs_has = self._leader_link >= 0
+        self._obs_link = np.where(self._obs_has, self._leader_link, 0)
+        self._obs_offsets = self._link_offset[self._obs_link] * self._obs_has[:, :, None]
+        self._obs_fhas = self._follower_link >= 0
+        self._obs_flink = np.where(self._obs_fhas, self._follower_link, 0)
+        # Padded slots point at the network's never-written padding slot (index n_links).
+        self._obs_pad_link = np.where(self._obs_has, self._leader_link, len(arcs))
+        self._obs_pad_flink = np.where(self._obs_fhas, self._follower_link, len(arcs))
+        self._has_faults = bool(cfg.faults)
+        self._knows_trajectory = cfg.targets.knowledge == "trajectory"
+        self._no_flags = np.zeros((nv, 1 + self._lmax))
+        self._divergence_bound = cfg.safety.divergence_bound
+
+        self._specs = {a: self._make_spec(a) for a in self.possible_agents}
+        max_age = float(self.max_steps + 1)
+        max_delay = float(net.max_delay_steps + net.jitter_steps + 1)
+        self._obs_spaces = {
+            a: observation_space(self._specs[a], max_age, max_delay, self._knows_trajectory)
+            for a in self.possible_agents
+        }
+        self._act_spaces = {
+            a: action_space(self._specs[a], action_mode == "plan") for a in self.possible_agents
+        }
+        self._u_lo, self._u_hi = self.model.u_min, self.model.u_max
+        self._Q, self._R, self._S = (
+            _weights(cfg.costs.Q), _weights(cfg.costs.R), _weights(cfg.costs.S)
+        )
+        if action_mode == "u" and self.model.is_lti:
+            self._extrap = self._lti_extrapolation()
+        self._seed_seq = np.random.SeedSequence()
+        self._renderer: Any = None
+        self.log: EpisodeLog | None = None
+        self.k = 0
+
+    # -- PettingZoo API --------------------------------------------------------------------
+    def observation_space(self, agent: str) -> Any:
+        """The observation space of ``agent`` (the same object on every call)."""
+        return self._obs_spaces[agent]
+
+    def action_space(self, agent: str) -> Any:
+        """The action space of ``agent`` (the same object on every call)."""
+        return self._act_spaces[agent]
+
+    def agent_spec(self, agent: str) -> AgentSpec:
+        """What vehicle ``agent`` knows a priori (model, penalties, horizon, leaders, offsets)."""
+        try:
+            return self._specs[agent]
+        except KeyError:
+            raise ValueError(f"unknown agent {agent!r}; agents: {self.possible_agents}") from None
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, Any]]]:
+        """Start an episode. One RNG tree per seed: initial jitter, network jitter and loss.
+
+        Args:
+            seed: Seed of the episode's generator tree; ``None`` continues the current tree.
+            options: ``{"initial_state": array (N_v, n)}`` replaces the scenario's start.
+        """
+        if seed is not None:
+            self._seed_seq = np.random.SeedSequence(seed)
+        episode = self._seed_seq.spawn(1)[0]
+        init_seq, net_seq = episode.spawn(2)
+        cfg = self.config
+        positions = self._initial_positions(np.random.default_rng(init_seq))
+        zero = np.zeros_like(positions)
+        self.X = self.model.state_from_motion(positions, zero)
+        if options and "initial_state" in options:
+            x0 = np.asarray(options["initial_state"], dtype=float)
+            if x0.shape != self.X.shape or not np.all(np.isfinite(x0)):
+                raise ValueError(
+                    f"options['initial_state'] must be finite with shape {self.X.shape},"
+                    f" got {x0.shape}"
+                )
+            self.X = x0.copy()
+            positions = self.X[:, list(self.model.position_index)]
+        self._targets = TargetTrack(
+            cfg.targets, self.model, cfg.formation.slots, positions, self.dt
+        )
+        self.network.reset(np.random.default_rng(net_seq))
+        self._settled: tuple[np.ndarray, ...] | None = None
+        self.k = 0
+        self.agents = self.possible_agents[:]
+        self._plans = np.zeros((self.n_vehicles, *self._plan_shape))
+        self._u = np.zeros((self.n_vehicles, self.model.m))
+        self._alloc = np.zeros((self.n_vehicles, self._fmax))
+        self._alloc_projected = 0
+        obs = self._observations()
+        self.log = EpisodeLog(self, self.max_steps)
+        self.log.record_start(self.X, self._formation_error(self.X), self._age_total)
+        if self.render_mode == "human":
+            self.render()
+        return obs, {a: {} for a in self.agents}
+
+    def step(self, actions: Mapping[str, Any]) -> tuple[Any, ...]:
+        """Apply every vehicle's action for one sampling period δ (DESIGN §3).
+
+        The reward of vehicle i is minus its stage cost over the step (rectangle rule):
+        (‖x^i − x^{c,i}‖²_Q + ‖u^i‖²_R + Σ_{j ∈ leaders} ‖x^i − x^j − r^{ij}‖²_S) δ, with the true
+        states at t_{k+1} and the input applied on [t_k, t_{k+1}] (running terms of eq. 2.32).
+        """
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        self._read_actions(actions)
+        k = self.k
+        u = np.minimum(np.maximum(self._u, self._u_lo), self._u_hi)  # saturate to U
+        plans = self._plans if self.action_mode == "plan" else self._extrapolate(u)
+        self.network.send(k, plans, self._shares if self._shares_given else None)
+        self.X = x = self._stepper(self.X, u)
+        self.k = k = k + 1
+        self.network.deliver(k)
+
+        e_vehicle = self._vehicle_error(x)
+        dx = x - self._targets.at(k)
+        track = _quadratic(dx, self._Q)
+        effort = _quadratic(u, self._R)
+        stage = (track + effort + e_vehicle) * self.dt
+        fe = float(e_vehicle.sum())
+        # A non-finite state makes the stage costs non-finite (Q is positive definite).
+        diverged = not (fe <= self._divergence_bound and np.isfinite(stage.sum()))
+        obs = self._observations()
+        assert self.log is not None
+        self.log.record_step(k, x, u, plans, fe, track, effort, self.network.bandwidth_used,
+                             self._age_total)
+        agents = self.agents
+        if diverged:
+            stage = np.where(np.isfinite(stage), stage, np.inf)
+        rewards = dict(zip(agents, (-stage).tolist()))
+        truncated = k >= self.max_steps
+        terminations = dict.fromkeys(agents, diverged)
+        truncations = dict.fromkeys(agents, truncated and not diverged)
+        infos = {a: {"formation_error": e} for a, e in zip(agents, e_vehicle.tolist())}
+        if diverged:
+            self.log.diverged = True
+        if diverged or truncated:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """The global state: every vehicle's state, concatenated (N_v · n,)."""
+        return np.asarray(self.X, dtype=float).ravel().copy()
+
+    def render(self) -> np.ndarray | None:
+        """Draw vehicles, graph edges, targets and each vehicle's last broadcast plan."""
+        if self.render_mode is None:
+            return None
+        if self._renderer is None:
+            from drhc_env.render import FleetRenderer
+
+            self._renderer = FleetRenderer(self, human=self.render_mode == "human")
+        return self._renderer.draw()
+
+    def close(self) -> None:
+        """Close the render window, if any."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    def network_stats(self) -> dict[str, int]:
+        """Message counters: sent = delivered + superseded + dropped_* + in_flight."""
+        out = self.network.stats()
+        out["alloc_projected"] = self._alloc_projected
+        return out
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+    # -- internals ----------------------------------------------------------------------------
+    def _make_spec(self, agent: str) -> AgentSpec:
+        i = self._index[agent]
+        c = self.config
+        leaders = self.graph.leaders(i)
+        offsets = np.array(
+            [self._link_offset[self._leader_link[i, s]] for s in range(len(leaders))]
+        ).reshape(len(leaders), self.model.n)
+        return AgentSpec(
+            agent=agent,
+            index=i,
+            model=self.model,
+            dt=self.dt,
+            horizon_steps=self.horizon_steps,
+            Q=c.costs.Q.copy(),
+            R=c.costs.R.copy(),
+            P=None if c.costs.P is None else c.costs.P.copy(),
+            S=c.costs.S.copy(),
+            leaders=tuple(self.possible_agents[j] for j in leaders),
+            followers=tuple(self.possible_agents[j] for j in self.graph.followers(i)),
+            leader_offsets=offsets,
+            n_vehicles=self.n_vehicles,
+            graph_kind=self.graph.kind,
+            max_leaders=self._lmax,
+            max_followers=self._fmax,
+            bandwidth=self.network.settings.bandwidth,
+            packet_bytes=self.network.settings.packet_bytes,
+            collision_radius=c.safety.collision_radius,
+            target_knowledge=c.targets.knowledge,
+        )
+
+    def _initial_positions(self, rng: np.random.Generator) -> np.ndarray:
+        ini = self.config.initial
+        nv = self.n_vehicles
+        if ini.kind == "circle":
+            ang = 2 * np.pi * np.arange(nv) / nv
+            base = ini.center + ini.radius * np.stack([np.cos(ang), np.sin(ang)], axis=-1)
+        elif ini.kind == "positions":
+            assert ini.positions is not None
+            base = ini.positions.copy()
+        else:
+            base = ini.center + self.config.formation.slots
+        if ini.jitter > 0:
+            r = ini.jitter * np.sqrt(rng.random(nv))
+            a = 2 * np.pi * rng.random(nv)
+            base = base + np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
+        return np.asarray(base, dtype=float)
+
+    def _read_actions(self, actions: Mapping[str, Any]) -> None:
+        agents = self.agents
+        try:
+            acts = [actions[a] for a in agents]
+        except KeyError:
+            missing = [a for a in agents if a not in actions]
+            raise ValueError(
+                f"actions missing for agent(s) {missing}; every live agent must act"
+            ) from None
+        full = len(agents) == self.n_vehicles
+        alloc_rows: list[int] = []
+        try:  # fast path: the whole fleet's actions stack into arrays of the right shapes
+            if self.action_mode == "plan":
+                u = np.array([act["u"] for act in acts], dtype=float)
+                plans = np.array([act["plan"] for act in acts], dtype=float)
+                allocs = [act.get("alloc") for act in acts]
+                ok = full and plans.shape == (self.n_vehicles, *self._plan_shape)
+            else:
+                u = np.array(acts, dtype=float)
+                ok = full
+            ok = ok and u.shape == self._u.shape
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError):
+            ok = False
+        if not ok:
+            self._read_actions_one_by_one(agents, acts)
+            return
+        self._u = u
+        if self.action_mode == "plan":
+            self._plans = plans
+            alloc_rows = [i for i, al in enumerate(allocs) if al is not None]
+            if len(alloc_rows) == self.n_vehicles:
+                alloc = np.array(allocs, dtype=float)
+                if alloc.shape != self._alloc.shape:
+                    self._read_actions_one_by_one(agents, acts)
+                    return
+                self._alloc = alloc
+            else:
+                for i in alloc_rows:
+                    self._alloc[i] = self._shaped(agents[i], "alloc", allocs[i], (self._fmax,))
+        self._check_finite()
+        self._set_shares(alloc_rows)
+
+    def _read_actions_one_by_one(self, agents: list[str], acts: list[Any]) -> None:
+        """Slow path: validate each agent's action separately, for a precise error."""
+        m = self.model.m
+        alloc_rows = []
+        for a, act in zip(agents, acts, strict=True):
+            i = self._index[a]
+            if self.action_mode == "plan":
+                if not isinstance(act, Mapping) or "u" not in act or "plan" not in act:
+                    keys = f" with keys {sorted(act)}" if isinstance(act, Mapping) else ""
+                    raise ValueError(
+                        f"action of {a} must be a dict with keys 'u' ({m},) and 'plan'"
+                        f" {self._plan_shape} (and optionally 'alloc' ({self._fmax},));"
+                        f" got {type(act).__name__}{keys}"
+                    )
+                self._u[i] = self._shaped(a, "u", act["u"], (m,))
+                self._plans[i] = self._shaped(a, "plan", act["plan"], self._plan_shape)
+                if act.get("alloc") is not None:
+                    self._alloc[i] = self._shaped(a, "alloc", act["alloc"], (self._fmax,))
+                    alloc_rows.append(i)
+            else:
+                self._u[i] = self._shaped(a, "u", act, (m,))
+        self._check_finite()
+        self._set_shares(alloc_rows)
+
+    def _check_finite(self) -> None:
+        """One finiteness check for the fleet; name the culprit only when it fails."""
+        # A sum is non-finite if any term is (or overflows); only then look closer.
+        if np.isfinite(self._u.sum() + self._plans.sum() + self._alloc.sum()):
+            return
+        for field, arr in (("u", self._u), ("plan", self._plans), ("alloc", self._alloc)):
+            if not np.isfinite(arr).all():
+                bad = np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1))
+                agent = self.possible_agents[int(bad[0])]
+                raise ValueError(
+                    f"action '{field}' of {agent}: contains NaN or inf: {arr[bad[0]].tolist()}"
+                )
+
+    def _set_shares(self, alloc_rows: list[int]) -> None:
+        self._shares_given = bool(alloc_rows)
+        if alloc_rows:
+            rows = np.asarray(alloc_rows)
+            alloc = self._alloc[rows] * self._follower_exists[rows]
+            shares, projected = project_shares(alloc)
+            self._alloc_projected += int(projected.sum())
+            self._shares = self.network.shares.copy()
+            self._shares[rows] = shares
+
+    @staticmethod
+    def _shaped(agent: str, field: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"action '{field}' of {agent}: expected numbers of shape {shape}, got {value!r}"
+            ) from None
+        if arr.shape != shape:
+            raise ValueError(
+                f"action '{field}' of {agent}: expected shape {shape}, got {arr.shape}"
+            )
+        return arr
+
+    def _observations(self) -> dict[str, dict[str, np.ndarray]]:
+        k, net = self.k, self.network
+        lsafe, has = self._obs_link, self._obs_has
+        plans = net.held_plan_ext[self._obs_pad_link]
+        if self._settled is not None and k > net.settle_step:
+            # Fixed delays after the first plans and acks arrived: the bookkeeping is constant.
+            mask, ages, fdelay, acks = (a.copy() for a in self._settled)
+        else:
+            sent = net.plans.held_ext[self._obs_pad_link]
+            mask = (sent >= 0).astype(float)
+            ages = (k - sent) * mask
+            fdelay = net.delay[self._obs_flink] * self._follower_exists
+            acked = net.acked_ext[self._obs_pad_flink]
+            acks = np.where(acked >= 0, k - acked, -1).astype(float)
+            if net.settle_step is not None and k == net.settle_step:
+                self._settled = (mask, ages, fdelay, acks)
+                mask, ages, fdelay, acks = (a.copy() for a in self._settled)
+        if self._has_faults:
+            status = net.faults.status(k * self.dt)
+            link_faulty = status.tx_faulty[self._send] | status.rx_faulty[self._recv]
+            own = (status.tx_faulty | status.rx_faulty)[:, None]
+            flags = np.concatenate([own, has & link_faulty[lsafe]], axis=1).astype(float)
+        else:
+            flags = self._no_flags.copy()
+        tnow = self._targets.at(k).copy()
+        x = self.X.copy()
+        offsets = self._obs_offsets.copy()
+        t = np.full((self.n_vehicles, 1), k * self.dt)
+        self._age_total = (float((ages * mask).sum()), float(mask.sum()))
+        obs = {
+            a: {
+                "state": x[i],
+                "target": tnow[i],
+                "leader_plans": plans[i],
+                "leader_ages": ages[i],
+                "leader_offsets": offsets[i],
+                "leader_mask": mask[i],
+                "follower_delays": fdelay[i],
+                "ack_ages": acks[i],
+                "fault_flags": flags[i],
+                "time": t[i],
+            }
+            for i, a in enumerate(self.agents)
+        }
+        if self._knows_trajectory:
+            tplan = self._targets.window(k, self.horizon_steps + 1).transpose(1, 0, 2).copy()
+            for i, a in enumerate(self.agents):
+                obs[a]["target_plan"] = tplan[i]
+        return obs
+
+    def _vehicle_error(self, x: np.ndarray) -> np.ndarray:
+        """E^i = Σ_{j ∈ leaders(i)} ‖x^i − x^j − r^{ij}‖²_S per vehicle (eq. 4.9)."""
+        e_link = _quadratic(self._incidence @ x - self._link_offset, self._S)
+        out: np.ndarray = self._receives @ e_link
+        return out
+
+    def _link_error(self, x: np.ndarray) -> np.ndarray:
+        """‖x^i − x^j − r^{ij}‖²_S per link (the terms of eq. 4.9)."""
+        return _quadratic(x[self._recv] - x[self._send] - self._link_offset, self._S)
+
+    def _formation_error(self, x: np.ndarray) -> float:
+        """Σ_i E^i(t), eq. 4.9."""
+        return float(self._link_error(x).sum())
+
+    def _lti_extrapolation(self) -> tuple[np.ndarray, np.ndarray]:
+        ad, bd = self._stepper.ad, self._stepper.bd
+        n, m, h = self.model.n, self.model.m, self.horizon_steps + 1
+        phi = np.empty((h, n, n))
+        gam = np.empty((h, n, m))
+        phi[0], gam[0] = np.eye(n), np.zeros((n, m))
+        for s in range(1, h):
+            phi[s] = ad @ phi[s - 1]
+            gam[s] = ad @ gam[s - 1] + bd
+        return phi, gam
+
+    def _extrapolate(self, u: np.ndarray) -> np.ndarray:
+        """The plan of a vehicle that holds u over the horizon (the ``action_mode="u"`` broadcast)."""
+        if self.model.is_lti:
+            phi, gam = self._extrap
+            return np.asarray(
+                np.einsum("hij,vj->vhi", phi, self.X) + np.einsum("hij,vj->vhi", gam, u)
+            )
+        out = np.empty((self.n_vehicles, *self._plan_shape))
+        x = self.X
+        out[:, 0] = x
+        for s in range(1, self._plan_shape[0]):
+            x = self._stepper(x, u)
+            out[:, s] = x
+        return out
+
+
+def parallel_env(
+    scenario: ScenarioConfig | str = "formation_lti_3",
+    render_mode: str | None = None,
+    **overrides: Any,
+) -> FleetParallelEnv:
+    """Build a :class:`FleetParallelEnv` (DESIGN §4): ``parallel_env("formation_lti_3", delay=10)``."""
+    return FleetParallelEnv(scenario, render_mode=render_mode, **overrides)

@@ -1,0 +1,77 @@
+"""Episode metrics of DESIGN §4, computed from an :class:`~drhc_env.episode_log.EpisodeLog`."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from drhc_env.episode_log import EpisodeLog
+
+
+def _mean(a: np.ndarray) -> float:
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else float("nan")
+
+
+def pairwise_distances(log: EpisodeLog) -> np.ndarray:
+    """Distances (K + 1, n_pairs) in m between every vehicle pair i < j over time."""
+    p = log.states[: log.steps + 1][:, :, log.position_index]
+    iu, ju = np.triu_indices(p.shape[1], 1)
+    out: np.ndarray = np.linalg.norm(p[:, iu] - p[:, ju], axis=-1)
+    return out
+
+
+def cooperation_cost(log: EpisodeLog) -> np.ndarray:
+    """Σ_i I^i(t_k) per step (eq. 6.2): coupling of the broadcast plans over [t_k, t_k + T].
+
+    I^i(t_k) = Σ_{j} ∫ ‖x^{i,i}_{t_k}(t) − x^{j,j}_{t_k}(t) − r^{ij}‖²_S dt, by the trapezoidal rule
+    on the plan samples (spacing δ). The thesis writes (6.2) without r^{ij}; the offsets are the
+    formation's, so a perfect formation costs zero.
+    """
+    recv, send, offset = log.links
+    plans = log.plans[: log.steps]
+    if plans.size == 0 or len(recv) == 0:
+        return np.zeros(log.steps)
+    d = plans[:, recv] - plans[:, send] - offset[None, :, None, :]
+    per = ((d @ log.S) * d).sum(axis=-1)  # (K, links, N + 1)
+    w = np.full(per.shape[-1], log.dt)
+    w[[0, -1]] *= 0.5
+    out: np.ndarray = (per @ w).sum(axis=1)
+    return out
+
+
+def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
+    """Return the DESIGN §4 metrics of a (possibly unfinished) episode.
+
+    - ``formation_error_mean``/``_max``: Σ_i E^i(t) (eq. 4.9) over t_1 … t_K.
+    - ``cooperation_cost_mean``: Σ_i I^i(t_k) (eq. 6.2) of the broadcast plans, mean over steps.
+    - ``tracking_error_mean``: Σ_i ‖x^i − x^{c,i}‖²_Q, mean over steps.
+    - ``control_effort``: Σ_k Σ_i ‖u^i‖²_R δ.
+    - ``min_distance`` (m) and ``collisions`` (pairs that came closer than the collision radius).
+    - ``diverged``: non-finite state or formation error past the scenario's bound.
+    - ``message_age_mean``: mean age d in steps of the plans controllers held.
+    - ``bandwidth_used_mean``/``_max``: bytes/s per vehicle on bandwidth-limited links.
+    """
+    k = log.steps
+    fe = log.formation_error[1 : k + 1]
+    finite_fe = fe[np.isfinite(fe)]
+    dist = pairwise_distances(log)
+    finite_d = np.where(np.isfinite(dist), dist, np.inf)
+    ages = log.age_count[: k + 1].sum()
+    bw = log.bandwidth[:k]
+    return {
+        "steps": k,
+        "dt": log.dt,
+        "formation_error_mean": _mean(fe),
+        "formation_error_max": float(finite_fe.max()) if finite_fe.size else float("nan"),
+        "cooperation_cost_mean": _mean(cooperation_cost(log)),
+        "tracking_error_mean": _mean(log.tracking[:k].sum(axis=1)),
+        "control_effort": float(np.nansum(log.effort[:k]) * log.dt),
+        "min_distance": float(finite_d.min()) if finite_d.size else float("inf"),
+        "collisions": int((finite_d < log.collision_radius).any(axis=0).sum()),
+        "diverged": bool(log.diverged or not np.all(np.isfinite(log.states[: k + 1]))),
+        "message_age_mean": float(log.age_sum[: k + 1].sum() / ages) if ages else 0.0,
+        "bandwidth_used_mean": float(bw.mean()) if bw.size else 0.0,
+        "bandwidth_used_max": float(bw.max()) if bw.size else 0.0,
+    }

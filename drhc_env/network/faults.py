@@ -1,0 +1,114 @@
+"""Communication-device faults and their schedule (§2.3, Ch. 3–4).
+
+A fault disables a vehicle's high-performance device: its traffic moves to the backup
+("low performance") channel, whose delay follows from the bandwidth model or a fixed override.
+``tx`` affects what the vehicle sends, ``rx`` what it receives, ``duplex`` both (a single
+transceiver, the case of Ch. 4). With ``backup = false`` nothing gets through at all.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+FAULT_KINDS = ("duplex", "tx", "rx")
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """One device failure.
+
+    Attributes:
+        vehicle: Faulty vehicle, 0-based.
+        start: Time the device fails, s.
+        end: Time it recovers, s (``inf``: never).
+        kind: ``"duplex"``, ``"tx"`` (transmitter only) or ``"rx"`` (receiver only).
+        delay: Fixed delay in steps on the backup channel, or ``None`` for the bandwidth model
+            d = ⌈K/(B_ij δ)⌉ (eqs. 7.39–7.40).
+        backup: Whether a backup channel exists; without one the affected messages are dropped.
+    """
+
+    vehicle: int
+    start: float
+    end: float = math.inf
+    kind: str = "duplex"
+    delay: int | None = None
+    backup: bool = True
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise ValueError(f"faults.kind must be one of {FAULT_KINDS}, got {self.kind!r}")
+        if not (math.isfinite(self.start) and self.start >= 0):
+            raise ValueError(f"faults.start must be a finite time >= 0 s, got {self.start}")
+        if not self.end > self.start:
+            raise ValueError(f"faults.end must be after start ({self.start} s), got {self.end}")
+        if self.delay is not None and self.delay < 1:
+            raise ValueError(f"faults.delay must be >= 1 step (Assumption 4.1), got {self.delay}")
+
+    def active(self, t: float) -> bool:
+        """Whether the fault holds at time ``t`` (s): start ≤ t < end."""
+        return self.start <= t < self.end
+
+
+@dataclass(frozen=True)
+class DeviceStatus:
+    """Ground-truth device state of every vehicle at one instant.
+
+    Attributes:
+        tx_faulty: Per vehicle, whether its transmitter is on the backup channel.
+        rx_faulty: Per vehicle, whether its receiver is on the backup channel.
+        tx_delay: Per vehicle, the fixed backup delay of its transmitter (0: bandwidth model).
+        rx_delay: Same for the receiver.
+        no_backup_tx: Per vehicle, whether its failed transmitter has no backup at all.
+        no_backup_rx: Same for the receiver.
+    """
+
+    tx_faulty: np.ndarray
+    rx_faulty: np.ndarray
+    tx_delay: np.ndarray
+    rx_delay: np.ndarray
+    no_backup_tx: np.ndarray
+    no_backup_rx: np.ndarray
+
+    @property
+    def any(self) -> bool:
+        """Whether any device is faulty."""
+        return bool(self.tx_faulty.any() or self.rx_faulty.any())
+
+
+class FaultSchedule:
+    """The faults of an episode, queried by time."""
+
+    def __init__(self, n_vehicles: int, events: tuple[FaultEvent, ...] = ()) -> None:
+        for e in events:
+            if not 0 <= e.vehicle < n_vehicles:
+                raise ValueError(
+                    f"faults.vehicle {e.vehicle + 1} does not exist (vehicles 1..{n_vehicles})"
+                )
+        self.n_vehicles = n_vehicles
+        self.events = tuple(events)
+        self._healthy = self._status(())
+
+    def _status(self, active: tuple[FaultEvent, ...]) -> DeviceStatus:
+        n = self.n_vehicles
+        tx, rx = np.zeros(n, bool), np.zeros(n, bool)
+        txd, rxd = np.zeros(n, np.int64), np.zeros(n, np.int64)
+        ntx, nrx = np.zeros(n, bool), np.zeros(n, bool)
+        for e in active:
+            if e.kind in ("duplex", "tx"):
+                tx[e.vehicle] = True
+                txd[e.vehicle] = max(int(txd[e.vehicle]), e.delay or 0)
+                ntx[e.vehicle] |= not e.backup
+            if e.kind in ("duplex", "rx"):
+                rx[e.vehicle] = True
+                rxd[e.vehicle] = max(int(rxd[e.vehicle]), e.delay or 0)
+                nrx[e.vehicle] |= not e.backup
+        return DeviceStatus(tx, rx, txd, rxd, ntx, nrx)
+
+    def status(self, t: float) -> DeviceStatus:
+        """Device status at time ``t`` (s)."""
+        if not self.events:
+            return self._healthy
+        return self._status(tuple(e for e in self.events if e.active(t)))

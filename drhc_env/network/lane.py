@@ -1,0 +1,113 @@
+"""A vectorized message queue over a fixed set of directed links."""
+
+from __future__ import annotations
+
+import numpy as np
+
+NONE = -1
+"""Marks an empty slot or 'no message held yet'."""
+
+
+class MessageLane:
+    """In-flight messages on ``n_links`` links, at most one sent per link and step.
+
+    Messages are filed by arrival step: row ``a mod H`` of the table holds, per link, the send step
+    of the newest message arriving at step ``a`` (H = ``max_delay + 1`` bounds the memory). A
+    message whose delay exceeds ``max_delay`` is refused at send time and counted as dropped, so a
+    row is always read before it is reused. Delivery at step k reads one row: O(links) per step.
+
+    For every link the receiver keeps only the newest message by send step ("newest plan per
+    sender"). Each message ends up in exactly one counter: ``delivered`` (became the newest held),
+    ``superseded`` (a newer one reached the receiver no later than it did), or one of the
+    ``dropped_*`` counters; until then it is ``in_flight``.
+    """
+
+    def __init__(self, n_links: int, max_delay: int) -> None:
+        self.n_links = n_links
+        self.max_delay = int(max_delay)
+        self.size = self.max_delay + 1
+        self.due = np.full((self.size, n_links), NONE, dtype=np.int64)
+        # One extra, never-written slot (index n_links) that always reads "nothing held": callers
+        # gather padded observation slots from it without masking.
+        self.held_ext = np.full(n_links + 1, NONE, dtype=np.int64)
+        self.held_sent = self.held_ext[:n_links]
+        self.counts = {
+            "sent": 0,
+            "delivered": 0,
+            "superseded": 0,
+            "dropped_loss": 0,
+            "dropped_fault": 0,
+            "dropped_overdue": 0,
+        }
+        self._links = np.arange(n_links)
+
+    def send(
+        self,
+        step: int,
+        delay: np.ndarray,
+        lost: np.ndarray | None,
+        blocked: np.ndarray | None,
+        active: np.ndarray | None = None,
+    ) -> None:
+        """Send one message per link at ``step``.
+
+        Args:
+            step: Current step k.
+            delay: Delay in steps per link (≥ 1; larger than ``max_delay`` means overdue).
+            lost: Mask of packets lost by the loss model, or ``None``.
+            blocked: Mask of links with no channel at all (failed device without backup), or
+                ``None``.
+            active: Mask of links that send this step (default: all).
+        """
+        c = self.counts
+        if active is None and blocked is None and lost is None:
+            keep = None  # the common case: every link sends, nothing is lost
+            c["sent"] += self.n_links
+        else:
+            keep = np.ones(self.n_links, dtype=bool) if active is None else active.copy()
+            c["sent"] += int(keep.sum())
+            if blocked is not None:
+                blocked = blocked & keep
+                c["dropped_fault"] += int(blocked.sum())
+                keep &= ~blocked
+            if lost is not None:
+                lost = lost & keep
+                c["dropped_loss"] += int(lost.sum())
+                keep &= ~lost
+        if delay.max() > self.max_delay:
+            overdue = delay > self.max_delay
+            if keep is None:
+                keep = np.ones(self.n_links, dtype=bool)
+            c["dropped_overdue"] += int((keep & overdue).sum())
+            keep &= ~overdue
+            delay = np.minimum(delay, self.max_delay)
+        rows = (step + delay) % self.size
+        current = self.due[rows, self._links]
+        # An older message due at the same step is superseded by this one on arrival.
+        if keep is None:
+            c["superseded"] += int(np.count_nonzero(current != NONE))
+            self.due[rows, self._links] = step
+        else:
+            c["superseded"] += int(np.count_nonzero(keep & (current != NONE)))
+            self.due[rows, self._links] = np.where(keep, step, current)
+
+    def deliver(self, step: int) -> np.ndarray:
+        """Deliver everything due at ``step``; return the mask of links whose held message changed."""
+        row = self.due[step % self.size]
+        arrived = row != NONE
+        changed: np.ndarray = row > self.held_sent
+        n_new = int(np.count_nonzero(changed))
+        self.counts["delivered"] += n_new
+        self.counts["superseded"] += int(np.count_nonzero(arrived)) - n_new
+        np.copyto(self.held_sent, row, where=changed)
+        row[:] = NONE
+        return changed
+
+    @property
+    def in_flight(self) -> int:
+        """Messages sent but not yet delivered, superseded or dropped."""
+        return int((self.due != NONE).sum())
+
+    def age(self, step: int) -> np.ndarray:
+        """Age in steps of the held message per link (k − send step); −1 where none is held."""
+        return np.where(self.held_sent == NONE, NONE, step - self.held_sent)

@@ -1,0 +1,337 @@
+"""The fleet's network: plans travel leader → follower with delays, loss and faults (DESIGN §3).
+
+Per step k the :class:`Network`
+
+1. computes each link's delay: d = 1 on the healthy high-performance channel (or a fixed
+   override); on a bandwidth-limited or backup link d_ij = ⌈τ_ij/δ⌉ with τ_ij = K_ij / B_ij and
+   B_ij = s_ij B the sender's share for that follower (eqs. 7.37–7.40); a fault may fix d instead;
+   optional jitter adds 0..J steps;
+2. sends every vehicle's plan to its followers (the loss model may drop packets);
+3. delivers at k + 1 everything due, keeping the newest plan per link with its age.
+
+The Healthy signal of §3.2 travels in every plan packet, so the age of the newest packet on a link
+is the age of the newest Healthy signal. Each delivered packet is acknowledged (§3.2.3.2) over the
+reverse link, which follows the same channel rules; ``ack_age`` is the age, at the sender, of the
+newest acknowledged packet (2 steps on healthy links).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from drhc_env.network.faults import FaultSchedule
+from drhc_env.network.lane import NONE, MessageLane
+from drhc_env.network.loss import LossModel, NoLoss
+from drhc_env.network.message import Message
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """Channel parameters the network needs (validated by the scenario layer).
+
+    Attributes:
+        dt: Sampling time δ in s.
+        channel: ``"high_performance"`` (healthy links deliver after ``delay`` steps) or
+            ``"bandwidth"`` (every link's delay follows from the bandwidth split).
+        delay: Fixed delay in steps of healthy links, or ``None`` (1 step on the
+            high-performance channel, the bandwidth model on a ``"bandwidth"`` channel).
+        packet_bytes: Plan packet size K_ij in bytes.
+        bandwidth: Bandwidth B in bytes/s of each vehicle's bandwidth-limited/backup channel.
+        jitter_steps: Extra random delay, uniform in 0..J steps.
+        max_delay: Largest deliverable delay in steps; longer ones are dropped as overdue.
+    """
+
+    dt: float
+    channel: str = "high_performance"
+    delay: int | None = None
+    packet_bytes: float = 1000.0
+    bandwidth: float = 500.0
+    jitter_steps: int = 0
+    max_delay: int = 64
+
+
+class Network:
+    """Links, in-flight messages and the newest plan each follower holds of each leader.
+
+    Args:
+        arcs: Array (n_links, 2) of (follower, leader) pairs: leader sends to follower.
+        n_vehicles: Number of vehicles.
+        plan_shape: Shape (N + 1, n) of a plan.
+        settings: Channel parameters.
+        faults: Device-fault schedule.
+        loss: Loss model for plan packets; acknowledgments get an independent copy.
+        ack_loss: Loss model of the acknowledgment packets (default: lossless).
+        force_general: Always use the general message queue, even where delays are fixed
+            (for testing the fast path against it).
+    """
+
+    def __init__(
+        self,
+        arcs: np.ndarray,
+        n_vehicles: int,
+        plan_shape: tuple[int, int],
+        settings: LinkSettings,
+        faults: FaultSchedule,
+        loss: LossModel | None = None,
+        ack_loss: LossModel | None = None,
+        force_general: bool = False,
+    ) -> None:
+        self.settings = settings
+        self.faults = faults
+        self.loss = loss or NoLoss()
+        self.ack_loss = ack_loss or NoLoss()
+        self.n_vehicles = n_vehicles
+        self.receiver = arcs[:, 0].copy()
+        self.sender = arcs[:, 1].copy()
+        self.n_links = len(arcs)
+        self.plan_shape = plan_shape
+        # Follower slot of each link within its sender's follower list (sorted, as in the graph).
+        self.follower_slot = np.zeros(self.n_links, dtype=np.intp)
+        counts = np.zeros(n_vehicles, dtype=np.intp)
+        for l in np.lexsort((self.receiver, self.sender)):
+            self.follower_slot[l] = counts[self.sender[l]]
+            counts[self.sender[l]] += 1
+        self.n_followers = counts
+        self.max_followers = int(counts.max(initial=0))
+        self.equal_shares = np.zeros((n_vehicles, max(self.max_followers, 1)))
+        for v in range(n_vehicles):
+            if counts[v]:
+                self.equal_shares[v, : counts[v]] = 1.0 / counts[v]  # eq. 7.40
+        self._jitter = int(settings.jitter_steps)
+        self.force_general = force_general
+        self._ones = np.ones(self.n_links, dtype=np.int64)
+        self._lane_delay = int(settings.max_delay) + self._jitter
+        self.reset(np.random.default_rng(0))
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Empty every queue and start a new episode drawing from ``rng``."""
+        self.rng = rng
+        self.plans = MessageLane(self.n_links, self.settings.max_delay + self._jitter)
+        self.acks = MessageLane(self.n_links, self.settings.max_delay + self._jitter)
+        size = self.plans.size
+        self._ring = np.zeros((size, self.n_vehicles, *self.plan_shape))
+        self._ack_value = np.full((size, self.n_links), NONE, dtype=np.int64)
+        # Index n_links of the *_ext arrays is a padding slot that never holds anything.
+        self.held_plan_ext = np.zeros((self.n_links + 1, *self.plan_shape))
+        self.held_plan = self.held_plan_ext[: self.n_links]
+        self.acked_ext = np.full(self.n_links + 1, NONE, dtype=np.int64)
+        self.acked_sent = self.acked_ext[: self.n_links]
+        self._held_before = np.full(self.n_links, NONE, dtype=np.int64)
+        self._ideal_acks = not self.faults.events and isinstance(self.ack_loss, NoLoss)
+        self._static = self._static_delays()
+        self._all_links = np.ones(self.n_links, dtype=bool)
+        self.settle_step: int | None = None
+        """With fixed delays: the step from which plan ages and acknowledgments stay constant."""
+        if self._static is not None:
+            self.delay = self._static.copy()
+            self._static_max = int(self._static.max(initial=0))
+            self.settle_step = self._static_max + 1
+        self.delay = np.ones(self.n_links, dtype=np.int64)
+        self.shares = self.equal_shares.copy()
+        self.bandwidth_used = np.zeros(self.n_vehicles)
+        self.loss.reset(self.n_links, rng)
+        self.ack_loss.reset(self.n_links, rng)
+        self.step_index = 0
+        self._delivered_step = 0
+
+    def _static_delays(self) -> np.ndarray | None:
+        """Per-link delays when they can never change (else ``None``): no faults, no jitter, no
+        loss and no bandwidth-dependent delays."""
+        st = self.settings
+        if (
+            self.faults.events
+            or self._jitter
+            or not isinstance(self.loss, NoLoss)
+            or not self._ideal_acks
+            or (st.channel == "bandwidth" and st.delay is None)
+            or self.n_links == 0
+            or self.force_general
+        ):
+            return None
+        delay = 1 if st.delay is None else st.delay
+        if delay > st.max_delay:
+            return None
+        return np.full(self.n_links, delay, dtype=np.int64)
+
+    # -- delays ---------------------------------------------------------------------------
+    def _bandwidth_delay(self, shares: np.ndarray) -> np.ndarray:
+        """d_ij = ⌈K/(s_ij B δ)⌉ per link; 0 share gives an overdue delay."""
+        s = shares[self.sender, self.follower_slot]
+        b_ij = s * self.settings.bandwidth
+        with np.errstate(divide="ignore"):
+            tau = np.where(b_ij > 0, self.settings.packet_bytes / np.maximum(b_ij, 1e-300), np.inf)
+        steps = np.ceil(tau / self.settings.dt - 1e-9)
+        big = self._lane_delay + 1
+        return np.where(np.isfinite(steps), np.clip(steps, 1, big), big).astype(np.int64)
+
+    def link_delays(
+        self, t: float, shares: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Return (delay, bandwidth_limited, blocked or ``None``) per link at ``t``, before jitter."""
+        st = self.settings
+        status = self.faults.status(t)
+        snd, rcv = self.sender, self.receiver
+        if st.channel == "bandwidth":
+            base = (
+                self._bandwidth_delay(shares)
+                if st.delay is None
+                else np.full(self.n_links, st.delay, dtype=np.int64)
+            )
+            limited = np.full(self.n_links, st.delay is None)
+        else:
+            base = np.full(self.n_links, 1 if st.delay is None else st.delay, dtype=np.int64)
+            limited = np.zeros(self.n_links, dtype=bool)
+        if not status.any:
+            return base, limited, None
+        tx, rx = status.tx_faulty[snd], status.rx_faulty[rcv]
+        degraded = tx | rx
+        fixed = np.maximum(
+            np.where(tx, status.tx_delay[snd], 0), np.where(rx, status.rx_delay[rcv], 0)
+        )
+        on_model = degraded & (fixed == 0)
+        delay = np.where(degraded, np.where(fixed > 0, fixed, self._bandwidth_delay(shares)), base)
+        blocked = (tx & status.no_backup_tx[snd]) | (rx & status.no_backup_rx[rcv])
+        return delay, (limited & ~degraded) | on_model, blocked
+
+    # -- one step -----------------------------------------------------------------------------
+    def send(self, step: int, plans: np.ndarray, shares: np.ndarray | None = None) -> None:
+        """Send every vehicle's plan (array (N_v, N + 1, n)) to its followers at ``step``.
+
+        Args:
+            step: Current step k.
+            plans: Each vehicle's predicted trajectory.
+            shares: Bandwidth shares (N_v, max_followers), rows on the simplex; ``None`` keeps
+                the equal split of eq. 7.40.
+        """
+        if shares is not None:
+            self.shares = shares
+        if self._static is not None:
+            self._ring[step % self.plans.size] = plans
+            self.plans.counts["sent"] += self.n_links
+            self.step_index = step
+            return
+        t = step * self.settings.dt
+        delay, limited, blocked = self.link_delays(t, self.shares)
+        if self._jitter:
+            delay = delay + self.rng.integers(0, self._jitter + 1, self.n_links)
+        self.delay = delay
+        if limited.any():
+            used = np.where(limited, self.shares[self.sender, self.follower_slot], 0.0)
+            self.bandwidth_used = np.bincount(self.sender, used, self.n_vehicles) * (
+                self.settings.bandwidth
+            )
+        elif self.bandwidth_used.any():
+            self.bandwidth_used = np.zeros(self.n_vehicles)
+        slot = step % self.plans.size
+        self._ring[slot] = plans
+        self.plans.send(step, delay, self.loss.draw(self.rng), blocked)
+        self.step_index = step
+
+    def deliver(self, step: int) -> np.ndarray:
+        """Deliver plans and acknowledgments due at ``step``; return the mask of updated links."""
+        if self._static is not None:
+            return self._deliver_static(step)
+        changed = self.plans.deliver(step)
+        idx = np.flatnonzero(changed)
+        if idx.size:
+            slots = self.plans.held_sent[idx] % self.plans.size
+            self.held_plan[idx] = self._ring[slots, self.sender[idx]]
+        if self._ideal_acks:
+            # No faults and lossless acks: every ack takes one step, so at k the sender has the
+            # acknowledgment of everything its follower held at k − 1.
+            self.acked_sent[:] = self._held_before
+            self._held_before[:] = self.plans.held_sent
+            return changed
+        # Acknowledge what arrived, over the reverse link (receiver's TX, sender's RX).
+        ack_changed = self.acks.deliver(step)
+        if ack_changed.any():
+            idx = np.flatnonzero(ack_changed)
+            self.acked_sent[idx] = self._ack_value[self.acks.held_sent[idx] % self.acks.size, idx]
+        if idx.size:
+            reverse_delay, reverse_blocked = self._reverse_delays(step)
+            lost = self.ack_loss.draw(self.rng)
+            self.acks.send(step, reverse_delay, lost, reverse_blocked, active=changed)
+            self._ack_value[step % self.acks.size] = np.where(changed, self.plans.held_sent, NONE)
+        return changed
+
+    def _deliver_static(self, step: int) -> np.ndarray:
+        """Fixed delays, no loss, no faults: the plan sent at k − d_l arrives on link l at k.
+
+        Same result as the general lane (a test checks it), in a handful of array operations.
+        """
+        sent = step - self._static
+        self._delivered_step = step
+        if step < self._static_max:
+            changed = sent >= 0
+            idx = np.flatnonzero(changed)
+            if idx.size:
+                self.held_plan[idx] = self._ring[sent[idx] % self.plans.size, self.sender[idx]]
+                self.plans.held_sent[idx] = sent[idx]
+        else:
+            changed = self._all_links
+            self.held_plan[:] = self._ring[sent % self.plans.size, self.sender]
+            self.plans.held_sent[:] = sent
+        self.plans.counts["delivered"] += int(np.count_nonzero(changed))
+        self.acked_sent[:] = self._held_before
+        self._held_before[:] = self.plans.held_sent
+        return changed
+
+    def _reverse_delays(self, step: int) -> tuple[np.ndarray, np.ndarray | None]:
+        """Acknowledgment delays: healthy → 1 step; a faulty end → its backup rules."""
+        status = self.faults.status(step * self.settings.dt)
+        delay = self._ones
+        blocked = None
+        if status.any:
+            tx, rx = status.tx_faulty[self.receiver], status.rx_faulty[self.sender]
+            fixed = np.maximum(
+                np.where(tx, status.tx_delay[self.receiver], 0),
+                np.where(rx, status.rx_delay[self.sender], 0),
+            )
+            # Acknowledgments are tiny: on a backup link without a fixed delay they take one step
+            # more than a healthy link, enough for the two-step rule of §3.2.3.2 to notice.
+            delay = np.where(tx | rx, np.where(fixed > 0, fixed, 2), 1)
+            blocked = (tx & status.no_backup_tx[self.receiver]) | (
+                rx & status.no_backup_rx[self.sender]
+            )
+        return delay.astype(np.int64), blocked
+
+    # -- inspection ---------------------------------------------------------------------------
+    def plan_age(self, step: int) -> np.ndarray:
+        """Age in steps of the held plan per link (−1: nothing received yet)."""
+        return self.plans.age(step)
+
+    def ack_age(self, step: int) -> np.ndarray:
+        """Age at the sender of the newest acknowledged packet per link (−1: none yet)."""
+        return np.where(self.acked_sent == NONE, NONE, step - self.acked_sent)
+
+    def held_message(self, receiver: int, sender: int) -> Message | None:
+        """The newest plan ``receiver`` holds from ``sender``, or ``None``."""
+        hit = np.flatnonzero((self.receiver == receiver) & (self.sender == sender))
+        if hit.size == 0:
+            raise ValueError(f"no link from vehicle {sender} to vehicle {receiver}")
+        l = int(hit[0])
+        if self.plans.held_sent[l] == NONE:
+            return None
+        return Message(
+            sender, receiver, int(self.plans.held_sent[l]), self.held_plan[l].copy(),
+            self.settings.packet_bytes,
+        )
+
+    def stats(self) -> dict[str, int]:
+        """Counters of the plan lane (sent = delivered + superseded + dropped + in flight)."""
+        out = dict(self.plans.counts)
+        if self._static is None:
+            out["in_flight"] = self.plans.in_flight
+        else:  # sent at s, due at s + d_l: still pending if s + d_l > the last delivery step
+            sent_steps = self.step_index + 1 if out["sent"] else 0
+            pending = np.minimum(self._static - (self._delivered_step - self.step_index), sent_steps)
+            out["in_flight"] = int(np.clip(pending, 0, None).sum())
+        return out
+
+
+def default_packet_bytes(plan_shape: tuple[int, int]) -> float:
+    """Bytes of a plan sent as float64 samples: 8 (N + 1) n."""
+    return float(8 * math.prod(plan_shape))

@@ -1,0 +1,89 @@
+"""Observation and action spaces of :class:`~drhc_env.env.FleetParallelEnv`."""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import spaces
+
+from drhc_env.spec import AgentSpec
+
+OBS_KEYS = (
+    "state", "target", "leader_plans", "leader_ages", "leader_offsets",
+    "leader_mask", "follower_delays", "ack_ages", "fault_flags", "time",
+)  # fmt: skip
+
+
+def observation_space(
+    spec: AgentSpec, max_age: float, max_delay: float, knows_trajectory: bool
+) -> spaces.Dict:
+    """Per-agent observation (all float64; ages and delays in steps, time in s).
+
+    Keys: ``state`` (n,), ``target`` x^{c,i} now (n,), ``target_plan`` — only when the target's
+    future is known (``targets.knowledge = "trajectory"``) — the target over the horizon
+    (N+1, n), ``leader_plans`` newest plan held from each leader
+    (L, N+1, n), ``leader_ages`` their age d (L,), ``leader_offsets`` r^{ij} (L, n),
+    ``leader_mask`` 1 where a plan is held (L,), ``follower_delays`` current delay of each outgoing
+    link (F,), ``ack_ages`` age of the newest acknowledged packet per follower, −1 before the first
+    (F,), ``fault_flags`` ground-truth device faults touching [own device, leader links…]
+    (1 + L,), ``time`` t_k (1,).
+    """
+    n, h = spec.model.n, spec.horizon_steps + 1
+    lmax, fmax = max(spec.max_leaders, 1), max(spec.max_followers, 1)
+    inf = np.inf
+
+    def box(low: float, high: float, shape: tuple[int, ...]) -> spaces.Box:
+        return spaces.Box(low, high, shape, dtype=np.float64)
+
+    items = {
+            "state": box(-inf, inf, (n,)),
+            "target": box(-inf, inf, (n,)),
+            "leader_plans": box(-inf, inf, (lmax, h, n)),
+            "leader_ages": box(0, max_age, (lmax,)),
+            "leader_offsets": box(-inf, inf, (lmax, n)),
+            "leader_mask": box(0, 1, (lmax,)),
+            "follower_delays": box(0, max_delay, (fmax,)),
+            "ack_ages": box(-1, max_age, (fmax,)),
+            "fault_flags": box(0, 1, (1 + lmax,)),
+            "time": box(0, inf, (1,)),
+    }
+    if knows_trajectory:
+        items["target_plan"] = box(-inf, inf, (h, n))
+    return spaces.Dict(items)
+
+
+def action_space(spec: AgentSpec, plan_actions: bool) -> spaces.Space[object]:
+    """Per-agent action.
+
+    With ``plan_actions``: a Dict of ``u`` (m,) in U, ``plan`` (N+1, n) the predicted trajectory to
+    broadcast, and ``alloc`` (F,) the bandwidth shares among followers. Otherwise the Box of ``u``.
+    """
+    model = spec.model
+    u = spaces.Box(model.u_min, model.u_max, dtype=np.float64)
+    if not plan_actions:
+        return u
+    h, n = spec.horizon_steps + 1, model.n
+    return spaces.Dict(
+        {
+            "u": u,
+            "plan": spaces.Box(-np.inf, np.inf, (h, n), dtype=np.float64),
+            "alloc": spaces.Box(0.0, 1.0, (max(spec.max_followers, 1),), dtype=np.float64),
+        }
+    )
+
+
+def project_shares(shares: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Map each row of requested bandwidth shares into {s ≥ 0, Σ s ≤ 1} (so Σ_j B_ij ≤ B, 7.37).
+
+    Negative entries become 0; a row that then sums to more than 1 is scaled down to sum 1
+    (radial projection: the requested proportions are kept). Feasible rows pass unchanged.
+
+    Args:
+        shares: Array (..., F) of requested shares.
+
+    Returns:
+        The feasible shares and, per row, whether anything was changed.
+    """
+    s = np.maximum(shares, 0.0)
+    total = s.sum(axis=-1, keepdims=True)
+    changed = (total[..., 0] > 1.0) | (shares.min(axis=-1) < 0.0)
+    return s / np.maximum(total, 1.0), changed
