@@ -8,7 +8,7 @@ the newest plans of its leaders with their ages. Rewards are minus each vehicle'
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from pettingzoo import ParallelEnv
@@ -53,7 +53,7 @@ def _loss_model(cfg: LossConfig) -> LossModel:
     return NoLoss()
 
 
-class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
+class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: ignore[misc]
     """A fleet of vehicles cooperating over a delayed, lossy, bandwidth-limited network.
 
     Args:
@@ -70,7 +70,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
     {s ≥ 0, Σ s ≤ 1}; ``network_stats()["alloc_projected"]`` counts how often.
     """
 
-    metadata = {
+    metadata: ClassVar[dict[str, Any]] = {
         "name": "drhc_fleet_v0",
         "render_modes": ["human", "rgb_array"],
         "render_fps": 10,
@@ -88,8 +88,9 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
         cfg = (
             scenario
             if isinstance(scenario, ScenarioConfig) and not overrides
-            else load_scenario(scenario.name if isinstance(scenario, ScenarioConfig) else scenario,
-                               **overrides)
+            else load_scenario(
+                scenario.name if isinstance(scenario, ScenarioConfig) else scenario, **overrides
+            )
         )
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
@@ -134,7 +135,9 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
         self._leader_link = np.full((nv, self._lmax), -1, dtype=np.intp)
         for i in range(nv):
             for s, j in enumerate(graph.leaders(i)):
-                self._leader_link[i, s] = int(np.flatnonzero((self._recv == i) & (self._send == j))[0])
+                self._leader_link[i, s] = int(
+                    np.flatnonzero((self._recv == i) & (self._send == j))[0]
+                )
         net = cfg.network
         packet = net.packet_bytes or default_packet_bytes(self._plan_shape)
         self.network = Network(
@@ -142,7 +145,12 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
             nv,
             self._plan_shape,
             LinkSettings(
-                self.dt, net.channel, net.delay, packet, net.bandwidth, net.jitter_steps,
+                self.dt,
+                net.channel,
+                net.delay,
+                packet,
+                net.bandwidth,
+                net.jitter_steps,
                 net.max_delay_steps,
             ),
             FaultSchedule(nv, cfg.faults),
@@ -150,8 +158,8 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
             _loss_model(net.loss),
         )
         self._follower_link = np.full((nv, self._fmax), -1, dtype=np.intp)
-        for l in range(len(arcs)):
-            self._follower_link[self._send[l], self.network.follower_slot[l]] = l
+        for link in range(len(arcs)):
+            self._follower_link[self._send[link], self.network.follower_slot[link]] = link
         self._follower_exists = (self._follower_link >= 0).astype(float)
         self._uniform_followers = bool(self._follower_exists.all())
         self._obs_has = self._leader_link >= 0
@@ -179,7 +187,9 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
         }
         self._u_lo, self._u_hi = self.model.u_min, self.model.u_max
         self._Q, self._R, self._S = (
-            _weights(cfg.costs.Q), _weights(cfg.costs.R), _weights(cfg.costs.S)
+            _weights(cfg.costs.Q),
+            _weights(cfg.costs.R),
+            _weights(cfg.costs.S),
         )
         if action_mode == "u" and self.model.is_lti:
             self._extrap = self._lti_extrapolation()
@@ -276,16 +286,17 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
         diverged = not (fe <= self._divergence_bound and np.isfinite(stage.sum()))
         obs = self._observations()
         assert self.log is not None
-        self.log.record_step(k, x, u, plans, fe, track, effort, self.network.bandwidth_used,
-                             self._age_total)
+        self.log.record_step(
+            k, x, u, plans, fe, track, effort, self.network.bandwidth_used, self._age_total
+        )
         agents = self.agents
         if diverged:
             stage = np.where(np.isfinite(stage), stage, np.inf)
-        rewards = dict(zip(agents, (-stage).tolist()))
+        rewards = dict(zip(agents, (-stage).tolist(), strict=True))
         truncated = k >= self.max_steps
         terminations = dict.fromkeys(agents, diverged)
         truncations = dict.fromkeys(agents, truncated and not diverged)
-        infos = {a: {"formation_error": e} for a, e in zip(agents, e_vehicle.tolist())}
+        infos = {a: {"formation_error": e} for a, e in zip(agents, e_vehicle.tolist(), strict=True)}
         if diverged:
             self.log.diverged = True
         if diverged or truncated:
@@ -306,7 +317,8 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
             from drhc_env.render import FleetRenderer
 
             self._renderer = FleetRenderer(self, human=self.render_mode == "human")
-        return self._renderer.draw()
+        frame: np.ndarray | None = self._renderer.draw()
+        return frame
 
     def close(self) -> None:
         """Close the render window, if any."""
@@ -480,7 +492,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
         k, net = self.k, self.network
         lsafe, has = self._obs_link, self._obs_has
         plans = net.held_plan_ext[self._obs_pad_link]
-        if self._settled is not None and k > net.settle_step:
+        if self._settled is not None and net.settle_step is not None and k > net.settle_step:
             # Fixed delays after the first plans and acks arrived: the bookkeeping is constant.
             mask, ages, fdelay, acks = (a.copy() for a in self._settled)
         else:
@@ -552,7 +564,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):
         return phi, gam
 
     def _extrapolate(self, u: np.ndarray) -> np.ndarray:
-        """The plan of a vehicle that holds u over the horizon (the ``action_mode="u"`` broadcast)."""
+        """The plan of a vehicle holding u over the horizon (the ``action_mode="u"`` broadcast)."""
         if self.model.is_lti:
             phi, gam = self._extrap
             return np.asarray(
@@ -572,5 +584,11 @@ def parallel_env(
     render_mode: str | None = None,
     **overrides: Any,
 ) -> FleetParallelEnv:
-    """Build a :class:`FleetParallelEnv` (DESIGN §4): ``parallel_env("formation_lti_3", delay=10)``."""
+    """Build a :class:`FleetParallelEnv` (DESIGN §4): ``parallel_env("formation_lti_3", delay=3)``.
+
+    Args:
+        scenario: Scenario name, TOML path or :class:`ScenarioConfig`.
+        render_mode: ``None``, ``"rgb_array"`` or ``"human"``.
+        **overrides: ``action_mode``, ``max_cycles`` and scenario overrides.
+    """
     return FleetParallelEnv(scenario, render_mode=render_mode, **overrides)

@@ -54,7 +54,9 @@ class EpisodeLog:
         self.steps = 0
         self.diverged = False
 
-    def record_start(self, x: np.ndarray, formation_error: float, ages: tuple[float, float]) -> None:
+    def record_start(
+        self, x: np.ndarray, formation_error: float, ages: tuple[float, float]
+    ) -> None:
         """Record t_0."""
         self.states[0] = x
         self.formation_error[0] = formation_error

@@ -58,7 +58,9 @@ def triangular_slots(n_vehicles: int, spacing: float, heading: float = 0.0) -> n
         row += 1
     local = np.asarray(pts)
     local -= local.mean(axis=0)
-    rot = np.array([[math.cos(heading), -math.sin(heading)], [math.sin(heading), math.cos(heading)]])
+    rot = np.array(
+        [[math.cos(heading), -math.sin(heading)], [math.sin(heading), math.cos(heading)]]
+    )
     out: np.ndarray = local @ rot.T
     return out
 

@@ -172,7 +172,7 @@ class FleetRenderer:
         xy = np.asarray(env.X, dtype=float)[:, self._pos]
         finite = _usable(xy)
         shown = np.where(finite[:, None], xy, np.nan)
-        targets = np.asarray(env._targets[k], dtype=float)[:, self._pos]
+        targets = np.asarray(env._targets.at(k), dtype=float)[:, self._pos]
 
         status = env.network.faults.status(k * env.dt)
         faulty = np.asarray(status.tx_faulty, bool) | np.asarray(status.rx_faulty, bool)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from gymnasium import spaces
 
@@ -34,17 +36,17 @@ def observation_space(
     def box(low: float, high: float, shape: tuple[int, ...]) -> spaces.Box:
         return spaces.Box(low, high, shape, dtype=np.float64)
 
-    items = {
-            "state": box(-inf, inf, (n,)),
-            "target": box(-inf, inf, (n,)),
-            "leader_plans": box(-inf, inf, (lmax, h, n)),
-            "leader_ages": box(0, max_age, (lmax,)),
-            "leader_offsets": box(-inf, inf, (lmax, n)),
-            "leader_mask": box(0, 1, (lmax,)),
-            "follower_delays": box(0, max_delay, (fmax,)),
-            "ack_ages": box(-1, max_age, (fmax,)),
-            "fault_flags": box(0, 1, (1 + lmax,)),
-            "time": box(0, inf, (1,)),
+    items: dict[str, spaces.Space[Any]] = {
+        "state": box(-inf, inf, (n,)),
+        "target": box(-inf, inf, (n,)),
+        "leader_plans": box(-inf, inf, (lmax, h, n)),
+        "leader_ages": box(0, max_age, (lmax,)),
+        "leader_offsets": box(-inf, inf, (lmax, n)),
+        "leader_mask": box(0, 1, (lmax,)),
+        "follower_delays": box(0, max_delay, (fmax,)),
+        "ack_ages": box(-1, max_age, (fmax,)),
+        "fault_flags": box(0, 1, (1 + lmax,)),
+        "time": box(0, inf, (1,)),
     }
     if knows_trajectory:
         items["target_plan"] = box(-inf, inf, (h, n))

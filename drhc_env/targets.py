@@ -23,7 +23,9 @@ def target_point(cfg: TargetConfig, t: np.ndarray) -> tuple[np.ndarray, np.ndarr
         span = times[seg + 1] - times[seg]
         inside = (t >= times[0]) & (t < times[-1]) & (span > 0)
         vel = np.where(
-            inside[:, None], (path[seg + 1] - path[seg]) / np.where(span > 0, span, 1.0)[:, None], 0.0
+            inside[:, None],
+            (path[seg + 1] - path[seg]) / np.where(span > 0, span, 1.0)[:, None],
+            0.0,
         )
         return pos, vel
     if cfg.mode == "waypoints":
@@ -99,4 +101,5 @@ class TargetTrack:
 
     def at(self, k: int) -> np.ndarray:
         """Target states at step k, shape (N_v, n) (a view)."""
-        return self.window(k, 1)[0]
+        out: np.ndarray = self.window(k, 1)[0]
+        return out

@@ -82,14 +82,16 @@ class VehicleModel(ABC):
         """
 
     def f(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Evaluate f(x, u) in NumPy; leading axes broadcast (a fleet at once)."""
+        """Evaluate the dynamics in NumPy; leading axes broadcast (a fleet at once)."""
         return np.asarray(self.rhs(x, u, NUMPY))
 
     def f_casadi(self, x: Any, u: Any) -> Any:
         """Evaluate f(x, u) on CasADi symbols."""
         return self.rhs(x, u, casadi_ops())
 
-    def linearize(self, x0: np.ndarray, u0: np.ndarray, eps: float = 1e-6) -> tuple[np.ndarray, ...]:
+    def linearize(
+        self, x0: np.ndarray, u0: np.ndarray, eps: float = 1e-6
+    ) -> tuple[np.ndarray, ...]:
         """Return (A, B) = (∂f/∂x, ∂f/∂u) at (x0, u0) by central differences (Assumption 2.4).
 
         Args:
@@ -113,7 +115,8 @@ class VehicleModel(ABC):
 
     def saturate(self, u: np.ndarray) -> np.ndarray:
         """Clip inputs to the box U (the physical actuator behaviour)."""
-        return np.clip(u, self.u_min, self.u_max)
+        out: np.ndarray = np.clip(u, self.u_min, self.u_max)
+        return out
 
     def make_stepper(self, dt: float, substeps: int = 4) -> Stepper:
         """Return a function advancing a batch of states by ``dt`` seconds under ZOH inputs."""
@@ -123,8 +126,12 @@ class VehicleModel(ABC):
         """Return a JSON-friendly summary (names, units, bounds)."""
         return {
             "model": self.name,
-            "states": [f"{s} [{u}]" for s, u in zip(self.state_names, self.state_units, strict=True)],
-            "inputs": [f"{s} [{u}]" for s, u in zip(self.input_names, self.input_units, strict=True)],
+            "states": [
+                f"{s} [{u}]" for s, u in zip(self.state_names, self.state_units, strict=True)
+            ],
+            "inputs": [
+                f"{s} [{u}]" for s, u in zip(self.input_names, self.input_units, strict=True)
+            ],
             "u_min": self.u_min.tolist(),
             "u_max": self.u_max.tolist(),
             "speed_max": self.speed_max,
@@ -146,7 +153,9 @@ class LTIModel(VehicleModel):
         """f(x, u) = A x + B u."""
         return ops.matvec(self.A, x) + ops.matvec(self.B, u)
 
-    def linearize(self, x0: np.ndarray, u0: np.ndarray, eps: float = 1e-6) -> tuple[np.ndarray, ...]:
+    def linearize(
+        self, x0: np.ndarray, u0: np.ndarray, eps: float = 1e-6
+    ) -> tuple[np.ndarray, ...]:
         """Return the exact (A, B)."""
         return self.A.copy(), self.B.copy()
 

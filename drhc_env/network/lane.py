@@ -92,7 +92,7 @@ class MessageLane:
             self.due[rows, self._links] = np.where(keep, step, current)
 
     def deliver(self, step: int) -> np.ndarray:
-        """Deliver everything due at ``step``; return the mask of links whose held message changed."""
+        """Deliver everything due at ``step``; return the mask of links whose held plan changed."""
         row = self.due[step % self.size]
         arrived = row != NONE
         changed: np.ndarray = row > self.held_sent

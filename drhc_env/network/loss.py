@@ -81,4 +81,5 @@ class GilbertElliottLoss(LossModel):
         """Advance each link's chain one step, then draw losses in the new state."""
         u = rng.random((2, self.bad.size))
         self.bad = np.where(self.bad, u[0] >= self.p_bg, u[0] < self.p_gb)
-        return u[1] < np.where(self.bad, self.loss_bad, self.loss_good)
+        lost: np.ndarray = u[1] < np.where(self.bad, self.loss_bad, self.loss_good)
+        return lost

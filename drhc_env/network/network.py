@@ -91,9 +91,9 @@ class Network:
         # Follower slot of each link within its sender's follower list (sorted, as in the graph).
         self.follower_slot = np.zeros(self.n_links, dtype=np.intp)
         counts = np.zeros(n_vehicles, dtype=np.intp)
-        for l in np.lexsort((self.receiver, self.sender)):
-            self.follower_slot[l] = counts[self.sender[l]]
-            counts[self.sender[l]] += 1
+        for link in np.lexsort((self.receiver, self.sender)):
+            self.follower_slot[link] = counts[self.sender[link]]
+            counts[self.sender[link]] += 1
         self.n_followers = counts
         self.max_followers = int(counts.max(initial=0))
         self.equal_shares = np.zeros((n_vehicles, max(self.max_followers, 1)))
@@ -131,15 +131,17 @@ class Network:
             self.settle_step = self._static_max + 1
         self.delay = np.ones(self.n_links, dtype=np.int64)
         self.shares = self.equal_shares.copy()
-        self.bandwidth_used = np.zeros(self.n_vehicles)
+        self.bandwidth_used: np.ndarray = np.zeros(self.n_vehicles)
         self.loss.reset(self.n_links, rng)
         self.ack_loss.reset(self.n_links, rng)
         self.step_index = 0
         self._delivered_step = 0
 
     def _static_delays(self) -> np.ndarray | None:
-        """Per-link delays when they can never change (else ``None``): no faults, no jitter, no
-        loss and no bandwidth-dependent delays."""
+        """Per-link delays when they can never change, else ``None``.
+
+        They are fixed without faults, jitter, loss and bandwidth-dependent delays.
+        """
         st = self.settings
         if (
             self.faults.events
@@ -170,7 +172,7 @@ class Network:
     def link_delays(
         self, t: float, shares: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Return (delay, bandwidth_limited, blocked or ``None``) per link at ``t``, before jitter."""
+        """Return (delay, bandwidth-limited, blocked or ``None``) per link at ``t``, no jitter."""
         st = self.settings
         status = self.faults.status(t)
         snd, rcv = self.sender, self.receiver
@@ -262,8 +264,10 @@ class Network:
 
         Same result as the general lane (a test checks it), in a handful of array operations.
         """
-        sent = step - self._static
+        assert self._static is not None
+        sent: np.ndarray = step - self._static
         self._delivered_step = step
+        changed: np.ndarray
         if step < self._static_max:
             changed = sent >= 0
             idx = np.flatnonzero(changed)
@@ -312,11 +316,14 @@ class Network:
         hit = np.flatnonzero((self.receiver == receiver) & (self.sender == sender))
         if hit.size == 0:
             raise ValueError(f"no link from vehicle {sender} to vehicle {receiver}")
-        l = int(hit[0])
-        if self.plans.held_sent[l] == NONE:
+        link = int(hit[0])
+        if self.plans.held_sent[link] == NONE:
             return None
         return Message(
-            sender, receiver, int(self.plans.held_sent[l]), self.held_plan[l].copy(),
+            sender,
+            receiver,
+            int(self.plans.held_sent[link]),
+            self.held_plan[link].copy(),
             self.settings.packet_bytes,
         )
 
@@ -327,7 +334,9 @@ class Network:
             out["in_flight"] = self.plans.in_flight
         else:  # sent at s, due at s + d_l: still pending if s + d_l > the last delivery step
             sent_steps = self.step_index + 1 if out["sent"] else 0
-            pending = np.minimum(self._static - (self._delivered_step - self.step_index), sent_steps)
+            pending = np.minimum(
+                self._static - (self._delivered_step - self.step_index), sent_steps
+            )
             out["in_flight"] = int(np.clip(pending, 0, None).sum())
         return out
 

@@ -92,7 +92,7 @@ class InitialConfig:
 
 @dataclass(frozen=True)
 class CostConfig:
-    """Penalties of eq. 2.32: Q (tracking), R (input), P (terminal, ``None``: Lyapunov), S (coupling)."""
+    """Penalties of eq. 2.32: Q, R, P (terminal; ``None``: from the Lyapunov equation), S."""
 
     Q: np.ndarray
     R: np.ndarray
@@ -168,7 +168,9 @@ def _model(raw: Mapping[str, Any]) -> tuple[str, dict[str, Any], VehicleModel]:
         if key in t:
             opts[key] = v.array(t, key, "model.", (2,))
     if "speed_max" in t:
-        opts["speed_max"] = v.number(t, "speed_max", "model.", low=0, strict_low=True, allow_inf=True)
+        opts["speed_max"] = v.number(
+            t, "speed_max", "model.", low=0, strict_low=True, allow_inf=True
+        )
     if "parameters" in t:
         params = v.table(t, "parameters", "model.")
         for k in params:
@@ -232,7 +234,9 @@ def _targets(raw: Mapping[str, Any]) -> TargetConfig:
         raise ScenarioError("targets.path: needs at least one point")
     if np.any(np.diff(times) < 0):
         raise ScenarioError(f"targets.times: must be non-decreasing, got {times.tolist()}")
-    return TargetConfig(mode, knowledge, path, times, v.boolean(t, "in_formation", "targets.", True))
+    return TargetConfig(
+        mode, knowledge, path, times, v.boolean(t, "in_formation", "targets.", True)
+    )
 
 
 def _initial(raw: Mapping[str, Any], n: int) -> InitialConfig:
@@ -266,16 +270,29 @@ def _costs(raw: Mapping[str, Any], n: int, m: int) -> CostConfig:
     v.reject_unknown(t, ["Q", "R", "P", "S"], "costs")
     p = None if t.get("P", "lyapunov") == "lyapunov" else v.matrix(t, "P", "costs.", n)
     return CostConfig(
-        v.matrix(t, "Q", "costs.", n), v.matrix(t, "R", "costs.", m), p, v.matrix(t, "S", "costs.", n)
+        v.matrix(t, "Q", "costs.", n),
+        v.matrix(t, "R", "costs.", m),
+        p,
+        v.matrix(t, "S", "costs.", n),
     )
 
 
 def _network(raw: Mapping[str, Any]) -> NetworkConfig:
     t = v.table(raw, "network", "")
-    keys = ["channel", "delay", "packet_bytes", "bandwidth", "jitter_steps", "max_delay_steps", "loss"]
+    keys = [
+        "channel",
+        "delay",
+        "packet_bytes",
+        "bandwidth",
+        "jitter_steps",
+        "max_delay_steps",
+        "loss",
+    ]
     v.reject_unknown(t, keys, "network")
     lt = v.table(t, "loss", "network.")
-    v.reject_unknown(lt, ["kind", "p", "p_good_bad", "p_bad_good", "loss_good", "loss_bad"], "network.loss")
+    v.reject_unknown(
+        lt, ["kind", "p", "p_good_bad", "p_bad_good", "loss_good", "loss_bad"], "network.loss"
+    )
     w = "network.loss."
     loss = LossConfig(
         v.choice(lt, "kind", w, ["none", "bernoulli", "gilbert_elliott"], "none"),
@@ -294,7 +311,9 @@ def _network(raw: Mapping[str, Any]) -> NetworkConfig:
     return NetworkConfig(
         v.choice(t, "channel", "network.", ["high_performance", "bandwidth"], "high_performance"),
         delay,
-        v.number(t, "packet_bytes", "network.", low=0, strict_low=True) if "packet_bytes" in t else None,
+        v.number(t, "packet_bytes", "network.", low=0, strict_low=True)
+        if "packet_bytes" in t
+        else None,
         v.number(t, "bandwidth", "network.", 500.0, low=0, strict_low=True),
         v.integer(t, "jitter_steps", "network.", 0, low=0),
         max_delay,

@@ -17,9 +17,7 @@ def reject_unknown(table: Mapping[str, Any], allowed: Sequence[str], where: str)
     """Raise if ``table`` has keys outside ``allowed``."""
     unknown = sorted(set(table) - set(allowed))
     if unknown:
-        raise ScenarioError(
-            f"{where}: unknown key(s) {unknown}; allowed keys: {sorted(allowed)}"
-        )
+        raise ScenarioError(f"{where}: unknown key(s) {unknown}; allowed keys: {sorted(allowed)}")
 
 
 def table(parent: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]:
@@ -112,7 +110,9 @@ def array(
         a = np.asarray(t[key], dtype=float)
     except (TypeError, ValueError):
         raise ScenarioError(f"{where}{key}: expected numbers, got {t[key]!r}") from None
-    if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape)):
+    if a.ndim != len(shape) or any(
+        s is not None and s != d for s, d in zip(shape, a.shape, strict=True)
+    ):
         want = "×".join("n" if s is None else str(s) for s in shape)
         raise ScenarioError(f"{where}{key}: expected shape {want}, got {a.shape}")
     if not np.all(np.isfinite(a)):
@@ -120,7 +120,9 @@ def array(
     return a
 
 
-def matrix(t: Mapping[str, Any], key: str, where: str, size: int, default: Any = None) -> np.ndarray:
+def matrix(
+    t: Mapping[str, Any], key: str, where: str, size: int, default: Any = None
+) -> np.ndarray:
     """Return a symmetric size×size matrix given as a diagonal list or a full nested list."""
     if key not in t and default is not None:
         return np.asarray(default, dtype=float)

@@ -1,0 +1,255 @@
+"""``drhc-bench``: list scenarios, inspect them and benchmark the environment.
+
+Run ``drhc-bench --help`` (or ``python -m drhc_env --help``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+from importlib.metadata import entry_points
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+import drhc_env
+from drhc_env.scenarios import ScenarioError, list_scenarios, load_scenario
+
+PLUGIN_GROUPS = {"controllers": "drhc_env.controllers", "allocators": "drhc_env.allocators"}
+PERF_TARGET_RATIO = 10.0
+"""DESIGN §7: raw env throughput at least 10× MPE2's simple_spread (6 agents), same run."""
+
+
+def _plugins(group: str) -> list[tuple[str, str]]:
+    """Registered plug-ins of an entry-point group, with the first line of their docstring."""
+    out = []
+    for ep in sorted(entry_points(group=group), key=lambda e: e.name):
+        try:
+            doc = (ep.load().__doc__ or "").strip().splitlines()
+            out.append((ep.name, doc[0] if doc else ""))
+        except Exception as e:
+            out.append((ep.name, f"(failed to load: {type(e).__name__}: {e})"))
+    return out
+
+
+def cmd_list(args: argparse.Namespace, console: Console) -> int:
+    """``drhc-bench list``: scenarios, controllers and allocators."""
+    rows = []
+    for name in list_scenarios():
+        cfg = load_scenario(name)
+        rows.append(
+            {
+                "name": name,
+                "id": drhc_env.env_id(name),
+                "vehicles": cfg.n_vehicles,
+                "model": cfg.model_name,
+                "graph": cfg.graph.kind,
+                "dt": cfg.timing.dt,
+                "horizon": cfg.timing.horizon,
+                "source": cfg.source,
+                "description": cfg.description,
+            }
+        )
+    plugins = {k: _plugins(g) for k, g in PLUGIN_GROUPS.items()}
+    if args.json:
+        print(json.dumps({"scenarios": rows, **{k: dict(v) for k, v in plugins.items()}}, indent=2))
+        return 0
+    table = Table(title="Scenarios")
+    for col in ("name", "vehicles", "model", "graph", "δ [s]", "T [s]", "source"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(
+            str(r["name"]), str(r["vehicles"]), str(r["model"]), str(r["graph"]),
+            f"{r['dt']:g}", f"{r['horizon']:g}", str(r["source"]),
+        )  # fmt: skip
+    console.print(table)
+    for kind, items in plugins.items():
+        t = Table(title=kind.capitalize())
+        t.add_column("name")
+        t.add_column("description")
+        for name, doc in items:
+            t.add_row(name, doc)
+        if not items:
+            t.add_row(
+                "(none registered)", f"plug-ins register under entry points {PLUGIN_GROUPS[kind]!r}"
+            )
+        console.print(t)
+    return 0
+
+
+def cmd_show(args: argparse.Namespace, console: Console) -> int:
+    """``drhc-bench show SCENARIO``: the validated scenario, with graph, network and faults."""
+    cfg = load_scenario(args.scenario, **_overrides(args))
+    model = cfg.make_model()
+    g = cfg.graph
+    info: dict[str, Any] = {
+        "name": cfg.name,
+        "source": cfg.source,
+        "description": cfg.description,
+        "vehicles": cfg.n_vehicles,
+        "model": model.describe(),
+        "graph": {
+            "kind": g.kind,
+            "leaders": {
+                f"vehicle_{i + 1}": [j + 1 for j in g.leaders(i)] for i in range(g.n_vehicles)
+            },
+        },
+        "timing": {
+            "dt": cfg.timing.dt,
+            "horizon": cfg.timing.horizon,
+            "N": cfg.timing.horizon_steps,
+            "duration": cfg.timing.duration,
+            "steps": cfg.timing.episode_steps,
+        },
+        "network": {
+            "channel": cfg.network.channel,
+            "delay": cfg.network.delay,
+            "packet_bytes": cfg.network.packet_bytes,
+            "bandwidth": cfg.network.bandwidth,
+            "jitter_steps": cfg.network.jitter_steps,
+            "loss": cfg.network.loss.kind,
+        },
+        "faults": [
+            {
+                "vehicle": f.vehicle + 1,
+                "start": f.start,
+                "end": f.end if math.isfinite(f.end) else None,
+                "kind": f.kind,
+                "delay": f.delay,
+                "backup": f.backup,
+            }
+            for f in cfg.faults
+        ],
+        "targets": {"mode": cfg.targets.mode, "knowledge": cfg.targets.knowledge},
+    }
+    if args.json:
+        print(json.dumps(info, indent=2))
+    else:
+        console.print_json(json.dumps(info))
+    return 0
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    if getattr(args, "delay", None) is not None:
+        out["delay"] = args.delay
+    if getattr(args, "fault", None):
+        out["faults"] = list(args.fault)
+    if getattr(args, "duration", None) is not None:
+        out["duration"] = args.duration
+    return out
+
+
+def cmd_perf(args: argparse.Namespace, console: Console) -> int:
+    """``drhc-bench perf``: env throughput (6 vehicles and a growing lattice) against MPE2."""
+    from drhc_env.bench.throughput import throughput_benchmark
+
+    sizes = [int(s) for s in args.sizes.split(",") if s]
+    factories: dict[str, Any] = {
+        "crossing_6": lambda: drhc_env.parallel_env("crossing_6"),
+        "formation_lti_6": lambda: drhc_env.parallel_env("formation_lti_6"),
+        "hovercraft_6": lambda: drhc_env.parallel_env("hovercraft_6"),
+    }
+    for n in sizes:
+        factories[f"lattice_lti[{n}]"] = lambda n=n: drhc_env.parallel_env(
+            "lattice_lti", vehicles=n
+        )
+    quiet = args.json
+    status = None if quiet else console.status("measuring…")
+    if status:
+        status.start()
+    try:
+        res = throughput_benchmark(
+            factories,
+            seconds=args.seconds,
+            repeats=args.repeats,
+            progress=None if status is None else (lambda s: status.update(f"measuring {s}")),
+        )
+    finally:
+        if status:
+            status.stop()
+    mpe = res["mpe2_simple_spread_6"]
+    ratios = {k: (v / mpe if mpe else None) for k, v in res["env"].items()}
+    six = ratios["crossing_6"]
+    out = {
+        "benchmark": "env_throughput",
+        "unit": "agent-steps/s (median of repeats)",
+        "seconds_per_measurement": args.seconds,
+        "repeats": args.repeats,
+        "env_agent_steps_per_s": res["env"],
+        "mpe2_simple_spread_6_agent_steps_per_s": mpe,
+        "ratio_vs_mpe2": ratios,
+        "target_ratio": PERF_TARGET_RATIO,
+        "target_met": None if six is None else six >= PERF_TARGET_RATIO,
+        "per_agent_step_us": {k: 1e6 / v for k, v in res["env"].items()},
+        "samples": res["samples"],
+        "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
+    }
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    t = Table(title="Raw env.step throughput (random actions), medians")
+    for col in ("environment", "agent-steps/s", "µs per agent-step", "× MPE2"):
+        t.add_column(col, justify="right" if col != "environment" else "left")
+    for k, v in res["env"].items():
+        r = ratios[k]
+        t.add_row(k, f"{v:,.0f}", f"{1e6 / v:.1f}", "–" if r is None else f"{r:.1f}")
+    if mpe:
+        t.add_row("mpe2 simple_spread (6)", f"{mpe:,.0f}", f"{1e6 / mpe:.1f}", "1.0")
+    console.print(t)
+    if six is None:
+        console.print("mpe2 is not installed (pip install mpe2): no reference ratio.")
+    else:
+        verdict = "met" if six >= PERF_TARGET_RATIO else "NOT met"
+        console.print(
+            f"crossing_6 vs MPE2: {six:.1f}× (target ≥ {PERF_TARGET_RATIO:g}×: {verdict})"
+        )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``drhc-bench`` argument parser."""
+    p = argparse.ArgumentParser(
+        prog="drhc-bench",
+        description="Benchmark cooperative vehicle fleets that plan over an imperfect network.",
+    )
+    p.add_argument("--version", action="version", version=f"drhc-env {drhc_env.__version__}")
+    sub = p.add_subparsers(dest="command", required=True)
+    ls = sub.add_parser("list", help="scenarios, controllers and allocators")
+    ls.add_argument("--json", action="store_true", help="print one JSON object")
+    ls.set_defaults(func=cmd_list)
+    sh = sub.add_parser("show", help="print a validated scenario")
+    sh.add_argument("scenario", help="shipped scenario name or path to a .toml file")
+    sh.add_argument("--delay", type=int, help="delay in steps on every healthy link")
+    sh.add_argument("--fault", action="append", metavar="V@T[:D]", help="vehicle V fails at T s")
+    sh.add_argument("--duration", type=float, help="episode length in s")
+    sh.add_argument("--json", action="store_true", help="print one JSON object")
+    sh.set_defaults(func=cmd_show)
+    pf = sub.add_parser("perf", help="performance benchmark (DESIGN §7)")
+    pf.add_argument("--json", action="store_true", help="print one JSON object")
+    pf.add_argument("--seconds", type=float, default=1.5, help="wall time per measurement")
+    pf.add_argument("--repeats", type=int, default=3, help="measurements per env (median)")
+    pf.add_argument("--sizes", default="6,12,24,48", help="lattice fleet sizes to measure")
+    pf.set_defaults(func=cmd_perf)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of ``drhc-bench``."""
+    args = build_parser().parse_args(argv)
+    console = Console(stderr=False)
+    try:
+        code: int = args.func(args, console)
+    except (ScenarioError, ValueError) as e:
+        Console(stderr=True).print(f"[bold red]error:[/] {e}")
+        return 2
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())
