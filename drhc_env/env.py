@@ -249,7 +249,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self.agents = self.possible_agents[:]
         self._plans = np.zeros((self.n_vehicles, *self._plan_shape))
         self._u = np.zeros((self.n_vehicles, self.model.m))
-        self._alloc = np.zeros((self.n_vehicles, self._fmax))
+        self._no_alloc = np.zeros((0, self._fmax))
         self._alloc_projected = 0
         obs = self._observations()
         self.log = EpisodeLog(self, self.max_steps)
@@ -276,13 +276,13 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self.k = k = k + 1
         self.network.deliver(k)
 
-        e_vehicle = self._vehicle_error(x)
-        dx = x - self._targets.at(k)
-        track = _quadratic(dx, self._Q)
-        effort = _quadratic(u, self._R)
-        stage = (track + effort + e_vehicle) * self.dt
+        with np.errstate(over="ignore", invalid="ignore"):  # divergence is detected below
+            e_vehicle = self._vehicle_error(x)
+            track = _quadratic(x - self._targets.at(k), self._Q)
+            effort = _quadratic(u, self._R)
+            stage = (track + effort + e_vehicle) * self.dt
         fe = float(e_vehicle.sum())
-        # A non-finite state makes the stage costs non-finite (Q is positive definite).
+        # A non-finite state propagates into the stage costs (inf·0 and NaN·0 are NaN).
         diverged = not (fe <= self._divergence_bound and np.isfinite(stage.sum()))
         obs = self._observations()
         assert self.log is not None
@@ -386,6 +386,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         return np.asarray(base, dtype=float)
 
     def _read_actions(self, actions: Mapping[str, Any]) -> None:
+        """Validate the fleet's actions; nothing is changed unless all of them are valid."""
         agents = self.agents
         try:
             acts = [actions[a] for a in agents]
@@ -394,85 +395,101 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
             raise ValueError(
                 f"actions missing for agent(s) {missing}; every live agent must act"
             ) from None
-        full = len(agents) == self.n_vehicles
-        alloc_rows: list[int] = []
-        try:  # fast path: the whole fleet's actions stack into arrays of the right shapes
-            if self.action_mode == "plan":
-                u = np.array([act["u"] for act in acts], dtype=float)
-                plans = np.array([act["plan"] for act in acts], dtype=float)
-                allocs = [act.get("alloc") for act in acts]
-                ok = full and plans.shape == (self.n_vehicles, *self._plan_shape)
-            else:
-                u = np.array(acts, dtype=float)
-                ok = full
-            ok = ok and u.shape == self._u.shape
-        except (KeyError, TypeError, ValueError, AttributeError, IndexError):
-            ok = False
-        if not ok:
-            self._read_actions_one_by_one(agents, acts)
-            return
+        parsed = self._stack_actions(acts) if len(agents) == self.n_vehicles else None
+        if parsed is None:
+            parsed = self._parse_one_by_one(agents, acts)
+        u, plans, alloc, rows = parsed
+        self._check_finite(u, plans, alloc, rows)
         self._u = u
-        if self.action_mode == "plan":
+        if plans is not None:
             self._plans = plans
-            alloc_rows = [i for i, al in enumerate(allocs) if al is not None]
-            if len(alloc_rows) == self.n_vehicles:
-                alloc = np.array(allocs, dtype=float)
-                if alloc.shape != self._alloc.shape:
-                    self._read_actions_one_by_one(agents, acts)
-                    return
-                self._alloc = alloc
-            else:
-                for i in alloc_rows:
-                    self._alloc[i] = self._shaped(agents[i], "alloc", allocs[i], (self._fmax,))
-        self._check_finite()
-        self._set_shares(alloc_rows)
+        self._set_shares(alloc, rows)
 
-    def _read_actions_one_by_one(self, agents: list[str], acts: list[Any]) -> None:
+    def _stack_actions(
+        self, acts: list[Any]
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list[int]] | None:
+        """Fast path: the whole fleet's actions stack into arrays of the right shapes (or None)."""
+        try:
+            if self.action_mode != "plan":
+                u = np.array(acts, dtype=float)
+                return (u, None, self._no_alloc, []) if u.shape == self._u.shape else None
+            u = np.array([act["u"] for act in acts], dtype=float)
+            plans = np.array([act["plan"] for act in acts], dtype=float)
+            allocs = [act.get("alloc") for act in acts]
+            if u.shape != self._u.shape or plans.shape != self._plans.shape:
+                return None
+            rows = [i for i, al in enumerate(allocs) if al is not None]
+            if not rows:
+                return u, plans, self._no_alloc, rows
+            alloc = np.array([allocs[i] for i in rows], dtype=float)
+            if alloc.shape != (len(rows), self._fmax):
+                return None
+            return u, plans, alloc, rows
+        except (KeyError, TypeError, ValueError, AttributeError, IndexError):
+            return None
+
+    def _parse_one_by_one(
+        self, agents: list[str], acts: list[Any]
+    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list[int]]:
         """Slow path: validate each agent's action separately, for a precise error."""
         m = self.model.m
-        alloc_rows = []
+        u = self._u.copy()
+        plans = self._plans.copy() if self.action_mode == "plan" else None
+        alloc_list: list[np.ndarray] = []
+        rows: list[int] = []
         for a, act in zip(agents, acts, strict=True):
             i = self._index[a]
-            if self.action_mode == "plan":
-                if not isinstance(act, Mapping) or "u" not in act or "plan" not in act:
-                    keys = f" with keys {sorted(act)}" if isinstance(act, Mapping) else ""
-                    raise ValueError(
-                        f"action of {a} must be a dict with keys 'u' ({m},) and 'plan'"
-                        f" {self._plan_shape} (and optionally 'alloc' ({self._fmax},));"
-                        f" got {type(act).__name__}{keys}"
-                    )
-                self._u[i] = self._shaped(a, "u", act["u"], (m,))
-                self._plans[i] = self._shaped(a, "plan", act["plan"], self._plan_shape)
-                if act.get("alloc") is not None:
-                    self._alloc[i] = self._shaped(a, "alloc", act["alloc"], (self._fmax,))
-                    alloc_rows.append(i)
-            else:
-                self._u[i] = self._shaped(a, "u", act, (m,))
-        self._check_finite()
-        self._set_shares(alloc_rows)
+            if plans is None:
+                u[i] = self._shaped(a, "u", act, (m,))
+                continue
+            if not isinstance(act, Mapping) or "u" not in act or "plan" not in act:
+                keys = f" with keys {sorted(act)}" if isinstance(act, Mapping) else ""
+                raise ValueError(
+                    f"action of {a} must be a dict with keys 'u' ({m},) and 'plan'"
+                    f" {self._plan_shape} (and optionally 'alloc' ({self._fmax},));"
+                    f" got {type(act).__name__}{keys}"
+                )
+            u[i] = self._shaped(a, "u", act["u"], (m,))
+            plans[i] = self._shaped(a, "plan", act["plan"], self._plan_shape)
+            if act.get("alloc") is not None:
+                alloc_list.append(self._shaped(a, "alloc", act["alloc"], (self._fmax,)))
+                rows.append(i)
+        alloc = np.array(alloc_list) if alloc_list else self._no_alloc
+        return u, plans, alloc, rows
 
-    def _check_finite(self) -> None:
+    def _check_finite(
+        self, u: np.ndarray, plans: np.ndarray | None, alloc: np.ndarray, rows: list[int]
+    ) -> None:
         """One finiteness check for the fleet; name the culprit only when it fails."""
-        # A sum is non-finite if any term is (or overflows); only then look closer.
-        if np.isfinite(self._u.sum() + self._plans.sum() + self._alloc.sum()):
+        total = u.sum() + alloc.sum() + (0.0 if plans is None else plans.sum())
+        if np.isfinite(total):  # non-finite if any term is (or if the sum overflows)
             return
-        for field, arr in (("u", self._u), ("plan", self._plans), ("alloc", self._alloc)):
-            if not np.isfinite(arr).all():
-                bad = np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1))
-                agent = self.possible_agents[int(bad[0])]
+        every = list(range(self.n_vehicles))
+        for field, arr, owners in (("u", u, every), ("plan", plans, every), ("alloc", alloc, rows)):
+            if arr is None or arr.size == 0:
+                continue
+            bad = np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1))
+            if bad.size:
+                agent = self.possible_agents[owners[int(bad[0])]]
                 raise ValueError(
                     f"action '{field}' of {agent}: contains NaN or inf: {arr[bad[0]].tolist()}"
                 )
 
-    def _set_shares(self, alloc_rows: list[int]) -> None:
-        self._shares_given = bool(alloc_rows)
-        if alloc_rows:
-            rows = np.asarray(alloc_rows)
-            alloc = self._alloc[rows] * self._follower_exists[rows]
-            shares, projected = project_shares(alloc)
-            self._alloc_projected += int(projected.sum())
+    def _set_shares(self, alloc: np.ndarray, rows: list[int]) -> None:
+        """Turn requested shares into feasible ones (clip at 0, scale rows down to sum 1)."""
+        self._shares_given = bool(rows)
+        if not rows:
+            return
+        full = len(rows) == self.n_vehicles
+        exists = self._follower_exists if full else self._follower_exists[rows]
+        s, changed = project_shares(alloc if (full and self._uniform_followers) else alloc * exists)
+        if changed.any():
+            self._alloc_projected += int(np.count_nonzero(changed))
+        if full:
+            self._shares = s
+        else:
             self._shares = self.network.shares.copy()
-            self._shares[rows] = shares
+            self._shares[rows] = s
 
     @staticmethod
     def _shaped(agent: str, field: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:

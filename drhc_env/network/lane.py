@@ -103,6 +103,10 @@ class MessageLane:
         row[:] = NONE
         return changed
 
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self.held_sent = self.held_ext[: self.n_links]  # pickling copies views: re-link
+
     @property
     def in_flight(self) -> int:
         """Messages sent but not yet delivered, superseded or dropped."""

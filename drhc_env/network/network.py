@@ -302,6 +302,12 @@ class Network:
             )
         return delay.astype(np.int64), blocked
 
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        # Pickling turns views into copies: make the held arrays views of their *_ext again.
+        self.held_plan = self.held_plan_ext[: self.n_links]
+        self.acked_sent = self.acked_ext[: self.n_links]
+
     # -- inspection ---------------------------------------------------------------------------
     def plan_age(self, step: int) -> np.ndarray:
         """Age in steps of the held plan per link (−1: nothing received yet)."""

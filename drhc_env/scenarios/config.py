@@ -177,6 +177,11 @@ def _model(raw: Mapping[str, Any]) -> tuple[str, dict[str, Any], VehicleModel]:
             opts[k] = v.number(params, k, "model.parameters.")
     try:
         model = make_model(name, **opts)
+    except TypeError:
+        extra = sorted(set(opts) - {"u_min", "u_max", "speed_max"})
+        raise ScenarioError(
+            f"model.parameters: model {name!r} does not take parameter(s) {extra}"
+        ) from None
     except ValueError as e:
         raise ScenarioError(f"model: {e}") from None
     return name, opts, model
@@ -216,11 +221,20 @@ def _graph(raw: Mapping[str, Any], n: int, slots: np.ndarray, spacing: float) ->
         edges_raw = t.get("edges")
         if not isinstance(edges_raw, list):
             raise ScenarioError("graph.edges: expected a list of [i, j] pairs")
+        for e in edges_raw:
+            if not (
+                isinstance(e, list)
+                and len(e) == 2
+                and all(isinstance(x, int) and not isinstance(x, bool) for x in e)
+            ):
+                raise ScenarioError(
+                    f"graph.edges: each edge must be a pair of vehicle numbers [i, j], got {e!r}"
+                )
         return InteractionGraph.from_edges(n, [tuple(e) for e in edges_raw], kind)
     except ScenarioError:
         raise
     except (ValueError, TypeError) as e:
-        raise ScenarioError(str(e)) from None
+        raise ScenarioError(f"graph.edges: {e}") from None
 
 
 def _targets(raw: Mapping[str, Any]) -> TargetConfig:

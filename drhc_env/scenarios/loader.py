@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import copy
 import math
+import tomllib
 from collections.abc import Mapping
 from importlib import resources
 from pathlib import Path
 from typing import Any
-
-import tomllib
 
 from drhc_env.network.faults import FaultEvent
 from drhc_env.scenarios.config import ScenarioConfig, parse_scenario

@@ -126,9 +126,15 @@ def matrix(
     """Return a symmetric size×size matrix given as a diagonal list or a full nested list."""
     if key not in t and default is not None:
         return np.asarray(default, dtype=float)
-    raw = np.asarray(t.get(key, []), dtype=float) if key in t else None
-    if raw is None:
+    if key not in t:
         raise ScenarioError(f"{where}{key}: required value is missing")
+    try:
+        raw = np.asarray(t[key], dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(
+            f"{where}{key}: expected a number, a diagonal list or a {size}×{size} matrix,"
+            f" got {t[key]!r}"
+        ) from None
     if raw.ndim == 0:
         m = float(raw) * np.eye(size)
     elif raw.ndim == 1 and raw.shape == (size,):

@@ -1,0 +1,672 @@
+"""Network: delays, newest plan per link, conservation, bandwidth model (eqs. 7.37-7.40), the
+fixed-delay fast path and the message view.
+
+Networks are built directly; each step k calls ``send(k, plans, shares)`` then ``deliver(k + 1)``.
+A pure-Python model of "newest plan per link" (with delays computed independently from the
+settings, the shares and the fault schedule) is the reference.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import drhc_env
+from drhc_env.network import (
+    FaultEvent,
+    FaultSchedule,
+    LinkSettings,
+    LossModel,
+    Message,
+    Network,
+)
+from drhc_env.spaces import project_shares
+
+NONE = -1
+INF = 10**9
+PLAN_SHAPE = (3, 2)
+COUNTERS = ("sent", "delivered", "superseded", "dropped_loss", "dropped_fault", "dropped_overdue")
+
+
+def assert_conserved(stats: dict[str, int]) -> None:
+    assert stats["in_flight"] >= 0
+    assert stats["sent"] == (
+        stats["delivered"]
+        + stats["superseded"]
+        + stats["dropped_loss"]
+        + stats["dropped_fault"]
+        + stats["dropped_overdue"]
+        + stats["in_flight"]
+    ), stats
+
+
+class ScriptedLoss(LossModel):
+    """Bernoulli loss from its own generator, remembering every mask it returned."""
+
+    def __init__(self, p: float, seed: int) -> None:
+        self.p, self.seed = p, seed
+        self.masks: list[np.ndarray] = []
+
+    def reset(self, n_links: int, rng: np.random.Generator) -> None:
+        self.n = n_links
+        self.gen = np.random.default_rng(self.seed)
+        self.masks = []
+
+    def draw(self, rng: np.random.Generator) -> np.ndarray | None:
+        mask = self.gen.random(self.n) < self.p
+        self.masks.append(mask.copy())
+        return mask
+
+
+def random_arcs(rng: np.random.Generator, nv: int) -> np.ndarray:
+    pairs = [(f, li) for f in range(nv) for li in range(nv) if f != li]
+    keep = rng.random(len(pairs)) < 0.6
+    if not keep.any():
+        keep[rng.integers(len(pairs))] = True
+    arcs = np.array([p for p, k in zip(pairs, keep, strict=True) if k], dtype=np.int64)
+    return arcs[rng.permutation(len(arcs))]  # the network must not rely on the order
+
+
+def follower_slots(arcs: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per link: its slot among the sender's followers sorted by id; per vehicle: N_f."""
+    slot = np.zeros(len(arcs), dtype=np.intp)
+    n_f = np.zeros(nv, dtype=np.intp)
+    for v in range(nv):
+        links = [li for li in range(len(arcs)) if arcs[li, 1] == v]
+        links.sort(key=lambda li: arcs[li, 0])
+        for i, li in enumerate(links):
+            slot[li] = i
+        n_f[v] = len(links)
+    return slot, n_f
+
+
+def equal_split(n_f: np.ndarray) -> np.ndarray:
+    shares = np.zeros((len(n_f), max(int(n_f.max()), 1)))
+    for v, n in enumerate(n_f):
+        shares[v, :n] = 1.0 / n if n else 0.0
+    return shares
+
+
+def bandwidth_steps(share: float, k_bytes: float, b: float, dt: float) -> int:
+    """Smallest d ≥ 1 with d δ ≥ τ = K / (s B) (float noise tolerated); INF for s = 0."""
+    if share <= 0:
+        return INF
+    x = k_bytes / (share * b) / dt
+    if x > INF:
+        return INF
+    return max(1, math.ceil(x - 1e-9))
+
+
+def reference_delays(cfg: dict, arcs, slot, k: int, shares, events):
+    """(delay before jitter, blocked) per link at step k, from the thesis rules."""
+    t = k * cfg["dt"]
+    active = [e for e in events if e.start <= t < e.end]
+    delays, blocked = [], []
+    for li, (f, j) in enumerate(arcs):
+        tx = [e for e in active if e.vehicle == j and e.kind in ("duplex", "tx")]
+        rx = [e for e in active if e.vehicle == f and e.kind in ("duplex", "rx")]
+        faulty = tx + rx
+        blocked.append(any(not e.backup for e in faulty))
+        fixed = [e.delay for e in faulty if e.delay is not None]
+        bw = bandwidth_steps(shares[j, slot[li]], cfg["packet_bytes"], cfg["bandwidth"], cfg["dt"])
+        if faulty:
+            delays.append(max(fixed) if fixed else bw)
+        elif cfg["channel"] == "bandwidth" and cfg["delay"] is None:
+            delays.append(bw)
+        else:
+            delays.append(1 if cfg["delay"] is None else cfg["delay"])
+    return np.array(delays, dtype=np.int64), np.array(blocked)
+
+
+class NewestPlanModel:
+    """Reference 'newest plan per link' with exact counters."""
+
+    def __init__(self, n_links: int, capacity: int) -> None:
+        self.capacity = capacity
+        self.pending: list[dict[int, list[int]]] = [{} for _ in range(n_links)]
+        self.held = [NONE] * n_links
+        self.held_delay = [0] * n_links
+        self.delay_of: dict[tuple[int, int], int] = {}
+        self.counts = dict.fromkeys(COUNTERS, 0)
+
+    def send(self, k, delay, lost, blocked):
+        for li in range(len(self.held)):
+            self.counts["sent"] += 1
+            if blocked[li]:
+                self.counts["dropped_fault"] += 1
+            elif lost[li]:
+                self.counts["dropped_loss"] += 1
+            elif delay[li] > self.capacity:
+                self.counts["dropped_overdue"] += 1
+            else:
+                self.pending[li].setdefault(k + int(delay[li]), []).append(k)
+                self.delay_of[li, k] = int(delay[li])
+
+    def deliver(self, k) -> np.ndarray:
+        changed = np.zeros(len(self.held), dtype=bool)
+        for li in range(len(self.held)):
+            arriving = self.pending[li].pop(k, [])
+            if not arriving:
+                continue
+            newest = max(arriving)
+            if newest > self.held[li]:
+                self.held[li] = newest
+                self.counts["delivered"] += 1
+                self.counts["superseded"] += len(arriving) - 1
+                changed[li] = True
+            else:
+                self.counts["superseded"] += len(arriving)
+        return changed
+
+    @property
+    def in_flight(self) -> int:
+        return sum(len(v) for p in self.pending for v in p.values())
+
+
+@st.composite
+def network_cases(draw, *, allow_faults=True, allow_loss=True, allow_jitter=True):
+    nv = draw(st.integers(2, 5))
+    channel = draw(st.sampled_from(["high_performance", "bandwidth"]))
+    delay = draw(st.one_of(st.none(), st.integers(1, 10)))
+    max_delay = draw(st.integers(1, 12))
+    dt = draw(st.sampled_from([0.25, 0.5, 1.0]))
+    steps = draw(st.integers(1, 40))
+    # often an ideal network (no faults, loss or jitter): the fixed-delay fast path
+    ideal = draw(st.sampled_from([False, False, True]))
+    allow_faults &= not ideal
+    allow_loss &= not ideal
+    allow_jitter &= not ideal
+    events = []
+    if allow_faults:
+        for _ in range(draw(st.integers(0, 2))):
+            s0 = draw(st.integers(0, steps))
+            length = draw(st.one_of(st.none(), st.integers(1, 20)))
+            events.append(
+                FaultEvent(
+                    draw(st.integers(0, nv - 1)),
+                    start=s0 * dt,
+                    end=math.inf if length is None else (s0 + length) * dt,
+                    kind=draw(st.sampled_from(["duplex", "tx", "rx"])),
+                    delay=draw(st.one_of(st.none(), st.integers(1, 8))),
+                    backup=draw(st.sampled_from([True, True, False])),
+                )
+            )
+    return {
+        "nv": nv,
+        "channel": channel,
+        "delay": delay,
+        "max_delay": max_delay,
+        "dt": dt,
+        "packet_bytes": draw(st.sampled_from([100.0, 250.0, 1000.0])),
+        "bandwidth": draw(st.floats(100.0, 2000.0)),
+        "jitter": draw(st.integers(0, 3)) if allow_jitter else 0,
+        "p_loss": draw(st.sampled_from([0.0, 0.0, 0.2, 0.6])) if allow_loss else 0.0,
+        "events": tuple(events),
+        "steps": steps,
+        "shares_mode": draw(st.sampled_from(["none", "once", "every"])),
+        "force_general": draw(st.booleans()),
+        "seed": draw(st.integers(0, 2**32 - 1)),
+    }
+
+
+def build(case: dict, arcs: np.ndarray, loss: LossModel | None = None, **overrides) -> Network:
+    link = LinkSettings(
+        dt=case["dt"],
+        channel=case["channel"],
+        delay=case["delay"],
+        packet_bytes=case["packet_bytes"],
+        bandwidth=case["bandwidth"],
+        jitter_steps=case["jitter"],
+        max_delay=case["max_delay"],
+    )
+    net = Network(
+        arcs,
+        case["nv"],
+        PLAN_SHAPE,
+        link,
+        FaultSchedule(case["nv"], case["events"]),
+        loss,
+        force_general=overrides.get("force_general", case["force_general"]),
+    )
+    net.reset(np.random.default_rng(case["seed"]))
+    return net
+
+
+def random_shares(rng: np.random.Generator, n_f: np.ndarray) -> np.ndarray:
+    """Requested shares (with negatives and over-budget rows) projected as the env does."""
+    f = max(int(n_f.max()), 1)
+    raw = rng.uniform(-0.3, 1.2, (len(n_f), f)) * rng.choice([0.3, 1.0, 3.0], (len(n_f), 1))
+    raw *= np.arange(f)[None, :] < n_f[:, None]  # padding slots are no followers
+    shares, _ = project_shares(raw)
+    return shares
+
+
+# -- 1 + 2: no early delivery, newest plan per link, conservation ------------------------------
+@settings(deadline=None, max_examples=80)
+@given(case=network_cases())
+def test_held_plans_follow_the_newest_plan_model(case):
+    rng = np.random.default_rng(case["seed"])
+    nv = case["nv"]
+    arcs = random_arcs(rng, nv)
+    slot, n_f = follower_slots(arcs, nv)
+    loss = ScriptedLoss(case["p_loss"], case["seed"] + 1) if case["p_loss"] else None
+    net = build(case, arcs, loss)
+    jitter = case["jitter"]
+    capacity = case["max_delay"] + jitter
+    ref = NewestPlanModel(len(arcs), capacity)
+    shares = equal_split(n_f)
+    plans = []
+    for k in range(case["steps"]):
+        plans.append(rng.normal(size=(nv, *PLAN_SHAPE)))
+        give = case["shares_mode"] == "every" or (case["shares_mode"] == "once" and k == 0)
+        if give:
+            shares = random_shares(rng, n_f)
+        net.send(k, plans[k], shares.copy() if give else None)
+        base, blocked = reference_delays(case, arcs, slot, k, shares, case["events"])
+        if jitter:
+            delay = net.delay.copy()
+            for li in range(len(arcs)):
+                if blocked[li]:
+                    continue
+                if base[li] > capacity:
+                    assert delay[li] > capacity
+                else:
+                    assert base[li] <= delay[li] <= base[li] + jitter
+        else:
+            delay = base
+        lost = loss.masks[k] if loss else np.zeros(len(arcs), dtype=bool)
+        if loss:
+            assert len(loss.masks) == k + 1  # one draw per step
+        ref.send(k, delay, lost, blocked)
+        assert_conserved(net.stats())
+
+        changed = net.deliver(k + 1)
+        want = ref.deliver(k + 1)
+        np.testing.assert_array_equal(changed, want)
+        age = net.plan_age(k + 1)
+        for li in range(len(arcs)):
+            s = ref.held[li]
+            if s == NONE:
+                assert age[li] == NONE
+                continue
+            assert age[li] == k + 1 - s
+            assert age[li] >= ref.delay_of[li, s]  # never delivered before its delay
+            np.testing.assert_array_equal(net.held_plan[li], plans[s][arcs[li, 1]])
+        stats = net.stats()
+        for key in ("sent", "delivered", "dropped_loss", "dropped_fault", "dropped_overdue"):
+            assert stats[key] == ref.counts[key], key
+        assert stats["superseded"] + stats["in_flight"] == ref.counts["superseded"] + ref.in_flight
+        assert_conserved(stats)
+
+
+@settings(deadline=None, max_examples=60)
+@given(case=network_cases())
+def test_reported_delay_matches_the_delay_model(case):
+    """``network.delay`` (the env's ``follower_delays``) is the delay the plan was sent with."""
+    rng = np.random.default_rng(case["seed"])
+    nv = case["nv"]
+    arcs = random_arcs(rng, nv)
+    slot, n_f = follower_slots(arcs, nv)
+    net = build(case, arcs, ScriptedLoss(case["p_loss"], 0) if case["p_loss"] else None)
+    capacity = case["max_delay"] + case["jitter"]
+    shares = equal_split(n_f)
+    for k in range(case["steps"]):
+        give = case["shares_mode"] == "every" or (case["shares_mode"] == "once" and k == 0)
+        if give:
+            shares = random_shares(rng, n_f)
+        net.send(k, rng.normal(size=(nv, *PLAN_SHAPE)), shares.copy() if give else None)
+        base, blocked = reference_delays(case, arcs, slot, k, shares, case["events"])
+        for li in range(len(arcs)):
+            if blocked[li]:
+                continue
+            if base[li] > capacity:
+                assert net.delay[li] > capacity
+            else:
+                assert base[li] <= net.delay[li] <= base[li] + case["jitter"], (li, k)
+        net.deliver(k + 1)
+
+
+def test_fast_path_reports_its_fixed_delay():
+    """Minimal case of the above on the fixed-delay fast path."""
+    arcs = np.array([[1, 0], [0, 1]])
+    for force_general in (True, False):
+        net = Network(
+            arcs, 2, PLAN_SHAPE, LinkSettings(dt=1.0, delay=3), FaultSchedule(2),
+            force_general=force_general,
+        )  # fmt: skip
+        net.reset(np.random.default_rng(0))
+        for k in range(5):
+            net.send(k, np.zeros((2, *PLAN_SHAPE)))
+            net.deliver(k + 1)
+            assert net.delay.tolist() == [3, 3], f"force_general={force_general}, step {k}"
+
+
+@settings(deadline=None, max_examples=60)
+@given(case=network_cases(), extra=st.lists(st.booleans(), min_size=1, max_size=60))
+def test_counters_are_conserved_for_any_send_deliver_sequence(case, extra):
+    """Conservation after every call, including deliveries past the last send (draining)."""
+    rng = np.random.default_rng(case["seed"])
+    arcs = random_arcs(rng, case["nv"])
+    _, n_f = follower_slots(arcs, case["nv"])
+    loss = ScriptedLoss(case["p_loss"], 5) if case["p_loss"] else None
+    net = build(case, arcs, loss)
+    held_before = net.plans.held_sent.copy()
+    k = 0
+    last_sent = NONE
+    for do_send in extra:
+        if do_send:
+            net.send(k, rng.normal(size=(case["nv"], *PLAN_SHAPE)), random_shares(rng, n_f))
+            last_sent = k
+            assert_conserved(net.stats())
+        net.deliver(k + 1)
+        stats = net.stats()
+        assert_conserved(stats)
+        assert stats["delivered"] <= stats["sent"]
+        # nothing that was never sent can be held, and what is held never gets older
+        assert (net.plans.held_sent <= last_sent).all()
+        assert (net.plans.held_sent >= held_before).all()
+        held_before = net.plans.held_sent.copy()
+        k += 1
+    # drain: every message resolves
+    for j in range(k + 1, k + 2 + case["max_delay"] + case["jitter"]):
+        net.deliver(j)
+        assert_conserved(net.stats())
+        assert (net.plans.held_sent <= last_sent).all()
+    stats = net.stats()
+    assert stats["in_flight"] == 0
+    assert stats["sent"] == len(arcs) * sum(extra)
+
+
+@pytest.mark.parametrize("delay", [1, 2, 5])
+def test_fast_path_invents_no_plans_when_draining(delay):
+    """Minimal case of the above: delivering after the last send adds nothing."""
+    arcs = np.array([[1, 0]])
+    for force_general in (True, False):
+        net = Network(
+            arcs, 2, PLAN_SHAPE, LinkSettings(dt=1.0, delay=delay, max_delay=6),
+            FaultSchedule(2), force_general=force_general,
+        )  # fmt: skip
+        net.reset(np.random.default_rng(0))
+        for k in range(3):
+            net.send(k, np.full((2, *PLAN_SHAPE), k + 1.0))
+            net.deliver(k + 1)
+        for k in range(4, 12):
+            net.deliver(k)
+        assert net.stats()["delivered"] == 3, f"force_general={force_general}"
+        assert net.plan_age(12).tolist() == [10], f"force_general={force_general}"
+        np.testing.assert_array_equal(net.held_plan[0], np.full(PLAN_SHAPE, 3.0))
+
+
+# -- 3: bandwidth constraint (7.37) -------------------------------------------------------------
+@settings(deadline=None, max_examples=80)
+@given(
+    nv=st.integers(2, 6),
+    k_bytes=st.floats(50.0, 5000.0),
+    b=st.floats(50.0, 5000.0),
+    dt=st.sampled_from([0.05, 0.1, 0.25, 0.5, 1.0, 2.0]),
+    max_delay=st.integers(1, 64),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_bandwidth_constraint_holds(nv, k_bytes, b, dt, max_delay, seed):
+    rng = np.random.default_rng(seed)
+    arcs = random_arcs(rng, nv)
+    slot, n_f = follower_slots(arcs, nv)
+    net = Network(
+        arcs, nv, PLAN_SHAPE,
+        LinkSettings(dt=dt, channel="bandwidth", packet_bytes=k_bytes, bandwidth=b,
+                     max_delay=max_delay),
+        FaultSchedule(nv),
+    )  # fmt: skip
+    net.reset(np.random.default_rng(seed))
+    for k in range(8):
+        shares = random_shares(rng, n_f)
+        assert (shares >= 0).all()
+        assert (shares.sum(axis=1) <= 1 + 1e-12).all()
+        net.send(k, np.zeros((nv, *PLAN_SHAPE)), shares)
+        d = net.delay
+        assert (d >= 1).all()
+        delivered = d <= max_delay  # longer delays are dropped: they use no bandwidth
+        rate = np.where(delivered, k_bytes / (d * dt), 0.0)  # realised K / τ_ij
+        s = shares[arcs[:, 1], slot]
+        assert (rate <= s * b * (1 + 1e-9)).all()
+        per_sender = np.bincount(arcs[:, 1], rate, nv)
+        assert (per_sender <= b * (1 + 1e-9)).all()  # eq. 7.37
+        assert (net.bandwidth_used <= b * (1 + 1e-9)).all()
+        np.testing.assert_allclose(
+            net.bandwidth_used, np.bincount(arcs[:, 1], s * b, nv), rtol=1e-12, atol=1e-9
+        )
+        # d is the smallest whole number of steps that carries the packet at the share
+        for li in range(len(arcs)):
+            if s[li] > 0 and delivered[li] and d[li] > 1:
+                assert (d[li] - 1) * dt < k_bytes / (s[li] * b) * (1 + 1e-9)
+            if s[li] == 0:
+                assert not delivered[li]
+        net.deliver(k + 1)
+
+
+@settings(deadline=None, max_examples=100)
+@given(
+    rows=st.integers(1, 5),
+    cols=st.integers(1, 5),
+    seed=st.integers(0, 2**32 - 1),
+    scale=st.sampled_from([0.1, 1.0, 10.0]),
+)
+def test_project_shares_lands_in_the_feasible_set(rows, cols, seed, scale):
+    raw = np.random.default_rng(seed).uniform(-1, 1.5, (rows, cols)) * scale
+    s, changed = project_shares(raw)
+    assert (s >= 0).all()
+    assert (s.sum(axis=1) <= 1 + 1e-12).all()
+    feasible = (raw >= 0).all(axis=1) & (raw.sum(axis=1) <= 1)
+    np.testing.assert_array_equal(changed, ~feasible)
+    np.testing.assert_array_equal(s[feasible], raw[feasible])
+    # proportions of the non-negative part are kept
+    pos = np.maximum(raw, 0)
+    for r in range(rows):
+        if pos[r].sum() > 1:
+            np.testing.assert_allclose(s[r], pos[r] / pos[r].sum())
+
+
+# -- 4: equal allocation, τ_ij = N_f K / B (7.40) -----------------------------------------------
+@pytest.mark.parametrize(
+    ("n_followers", "k_bytes", "b", "dt", "steps"),
+    [
+        (1, 1000.0, 500.0, 1.0, 2),
+        (2, 1000.0, 500.0, 1.0, 4),
+        (3, 1000.0, 500.0, 0.5, 12),
+        (4, 250.0, 1000.0, 0.1, 10),
+        (5, 1000.0, 500.0, 2.0, 5),
+    ],
+)
+def test_equal_allocation_gives_nf_k_over_b(n_followers, k_bytes, b, dt, steps):
+    # vehicle 0 sends to 1..n_followers; vehicle 1 has a single follower (0)
+    arcs = np.array([[f, 0] for f in range(1, n_followers + 1)] + [[0, 1]])
+    nv = n_followers + 1
+    net = Network(
+        arcs, nv, PLAN_SHAPE,
+        LinkSettings(dt=dt, channel="bandwidth", packet_bytes=k_bytes, bandwidth=b, max_delay=64),
+        FaultSchedule(nv),
+    )  # fmt: skip
+    net.reset(np.random.default_rng(0))
+    tau = n_followers * k_bytes / b
+    assert steps * dt == pytest.approx(tau)
+    single = max(1, math.ceil(k_bytes / b / dt - 1e-9))
+    for k in range(steps + 3):
+        net.send(k, np.full((nv, *PLAN_SHAPE), float(k)))
+        assert net.delay[:-1].tolist() == [steps] * n_followers
+        assert net.delay[-1] == single
+        np.testing.assert_allclose(net.bandwidth_used[:2], [b, b])
+        net.deliver(k + 1)
+        if k + 1 >= steps:
+            assert net.plan_age(k + 1)[:-1].tolist() == [steps] * n_followers
+    # explicit equal shares are the same as none
+    net2 = Network(
+        arcs, nv, PLAN_SHAPE,
+        LinkSettings(dt=dt, channel="bandwidth", packet_bytes=k_bytes, bandwidth=b, max_delay=64),
+        FaultSchedule(nv),
+    )  # fmt: skip
+    net2.reset(np.random.default_rng(0))
+    eq = np.zeros((nv, n_followers))
+    eq[0] = 1.0 / n_followers
+    eq[1, 0] = 1.0
+    net2.send(0, np.zeros((nv, *PLAN_SHAPE)), eq)
+    assert net2.delay.tolist() == net.delay.tolist()
+
+
+def _no_alloc_actions(env):
+    acts = {}
+    for a in env.agents:
+        sample = env.action_space(a).sample()
+        acts[a] = {"u": sample["u"], "plan": sample["plan"]}
+    return acts
+
+
+def test_bandwidth_3_scenario_uses_the_equal_split():
+    env = drhc_env.parallel_env("bandwidth_3")
+    env.reset(seed=0)
+    for a in env.agents:
+        env.action_space(a).seed(0)
+    for k in range(1, 9):
+        obs, *_ = env.step(_no_alloc_actions(env))
+        assert env.network.delay.tolist() == [4] * 6
+        for o in obs.values():
+            assert o["follower_delays"].tolist() == [4.0, 4.0]
+            if k >= 4:
+                assert o["leader_ages"].tolist() == [4.0, 4.0]
+                assert o["leader_mask"].tolist() == [1.0, 1.0]
+            else:
+                assert o["leader_mask"].tolist() == [0.0, 0.0]
+    np.testing.assert_allclose(env.network.bandwidth_used, [500.0] * 3)
+    env.close()
+
+
+# -- 5: the fixed-delay fast path equals the general queue --------------------------------------
+@settings(deadline=None, max_examples=60)
+@given(
+    nv=st.integers(2, 6),
+    delay=st.one_of(st.none(), st.integers(1, 9)),
+    max_delay=st.integers(1, 12),
+    channel=st.sampled_from(["high_performance", "bandwidth"]),
+    steps=st.integers(1, 40),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_fast_path_equals_general_path(nv, delay, max_delay, channel, steps, seed):
+    if channel == "bandwidth" and delay is None:
+        delay = 1  # the bandwidth model is never on the fast path
+    rng = np.random.default_rng(seed)
+    arcs = random_arcs(rng, nv)
+    link = LinkSettings(dt=0.5, channel=channel, delay=delay, max_delay=max_delay)
+    fast = Network(arcs, nv, PLAN_SHAPE, link, FaultSchedule(nv))
+    general = Network(arcs, nv, PLAN_SHAPE, link, FaultSchedule(nv), force_general=True)
+    fast.reset(np.random.default_rng(seed))
+    general.reset(np.random.default_rng(seed))
+    for k in range(steps):
+        plans = rng.normal(size=(nv, *PLAN_SHAPE))
+        fast.send(k, plans)
+        general.send(k, plans)
+        assert fast.stats() == general.stats()
+        changed_fast = fast.deliver(k + 1)
+        changed_general = general.deliver(k + 1)
+        np.testing.assert_array_equal(changed_fast, changed_general)
+        np.testing.assert_array_equal(fast.held_plan, general.held_plan)
+        np.testing.assert_array_equal(fast.plan_age(k + 1), general.plan_age(k + 1))
+        np.testing.assert_array_equal(fast.ack_age(k + 1), general.ack_age(k + 1))
+        assert fast.stats() == general.stats()
+        assert_conserved(fast.stats())
+        np.testing.assert_array_equal(fast.bandwidth_used, general.bandwidth_used)
+        if delay is None or delay <= max_delay:
+            d = delay or 1
+            if k + 1 >= d:
+                assert (fast.plan_age(k + 1) == d).all()
+            if k + 1 >= d + 1:
+                assert (fast.ack_age(k + 1) == d + 1).all()
+        else:
+            assert fast.stats()["dropped_overdue"] == len(arcs) * (k + 1)
+
+
+# -- 6: overdue delays -------------------------------------------------------------------------
+@pytest.mark.parametrize("force_general", [False, True])
+def test_fixed_delay_beyond_max_delay_is_overdue(force_general):
+    arcs = np.array([[1, 0], [0, 1]])
+    for delay, delivered in ((4, True), (5, False)):
+        net = Network(
+            arcs, 2, PLAN_SHAPE, LinkSettings(dt=1.0, delay=delay, max_delay=4),
+            FaultSchedule(2), force_general=force_general,
+        )  # fmt: skip
+        net.reset(np.random.default_rng(0))
+        for k in range(20):
+            net.send(k, np.zeros((2, *PLAN_SHAPE)))
+            net.deliver(k + 1)
+        stats = net.stats()
+        assert_conserved(stats)
+        if delivered:
+            assert stats["dropped_overdue"] == 0
+            assert net.plan_age(20).tolist() == [4, 4]
+        else:
+            assert stats["dropped_overdue"] == 40
+            assert stats["delivered"] == 0
+            assert net.plan_age(20).tolist() == [NONE, NONE]
+
+
+def test_bandwidth_delay_beyond_max_delay_is_overdue():
+    # three followers: τ = 3 · 1000 / 500 = 6 s = 6 steps > max_delay = 5; one follower: 2 steps
+    arcs = np.array([[1, 0], [2, 0], [3, 0], [0, 1]])
+    net = Network(
+        arcs, 4, PLAN_SHAPE,
+        LinkSettings(dt=1.0, channel="bandwidth", packet_bytes=1000.0, bandwidth=500.0,
+                     max_delay=5),
+        FaultSchedule(4),
+    )  # fmt: skip
+    net.reset(np.random.default_rng(0))
+    for k in range(10):
+        net.send(k, np.zeros((4, *PLAN_SHAPE)))
+        net.deliver(k + 1)
+    stats = net.stats()
+    assert stats["dropped_overdue"] == 30
+    assert net.plan_age(10).tolist() == [NONE, NONE, NONE, 2]
+    assert_conserved(stats)
+    # a zero share never gets through
+    net.reset(np.random.default_rng(0))
+    # shares 0.3 → τ = 6.7 s → 7 steps (overdue), 0.7 → 2.9 s → 3 steps; a zero share never gets
+    # through
+    shares = np.array([[0.0, 0.3, 0.7], [1.0, 0, 0], [0, 0, 0], [0, 0, 0]])
+    net.send(0, np.zeros((4, *PLAN_SHAPE)), shares)
+    assert net.stats()["dropped_overdue"] == 2
+    assert (net.delay[:2] > 5).all()
+    assert net.delay[2:].tolist() == [3, 2]
+
+
+# -- 9: the message view ------------------------------------------------------------------------
+@pytest.mark.parametrize("force_general", [False, True])
+def test_held_message_view(force_general):
+    arcs = np.array([[1, 0], [2, 0], [2, 1]])
+    net = Network(
+        arcs, 3, PLAN_SHAPE, LinkSettings(dt=0.5, delay=2, packet_bytes=321.0),
+        FaultSchedule(3), force_general=force_general,
+    )  # fmt: skip
+    net.reset(np.random.default_rng(0))
+    assert net.held_message(2, 1) is None
+    sent = []
+    for k in range(5):
+        plans = np.arange(3 * 6, dtype=float).reshape(3, *PLAN_SHAPE) + 100 * k
+        sent.append(plans.copy())
+        net.send(k, plans)
+        plans[:] = -1.0  # the network keeps its own copy
+        net.deliver(k + 1)
+    for receiver, sender in ((1, 0), (2, 0), (2, 1)):
+        msg = net.held_message(receiver, sender)
+        assert isinstance(msg, Message)
+        assert msg.sender == sender
+        assert msg.receiver == receiver
+        assert msg.sent_step == 3  # sent at 3, delay 2, now 5
+        assert msg.age(5) == 2
+        assert msg.size_bytes == 321.0
+        np.testing.assert_array_equal(msg.payload, sent[3][sender])
+        msg.payload[:] = 0.0  # the view is a copy
+        np.testing.assert_array_equal(net.held_message(receiver, sender).payload, sent[3][sender])
+    for receiver, sender in ((0, 1), (1, 2), (0, 0), (7, 0)):
+        with pytest.raises(ValueError, match="no link"):
+            net.held_message(receiver, sender)
