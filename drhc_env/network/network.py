@@ -41,7 +41,8 @@ class LinkSettings:
         packet_bytes: Plan packet size K_ij in bytes.
         bandwidth: Bandwidth B in bytes/s of each vehicle's bandwidth-limited/backup channel.
         jitter_steps: Extra random delay, uniform in 0..J steps.
-        max_delay: Largest deliverable delay in steps; longer ones are dropped as overdue.
+        max_delay: Largest deliverable delay in steps before jitter; a message due later than
+            ``max_delay + jitter_steps`` steps after sending is dropped as overdue.
     """
 
     dt: float
@@ -125,11 +126,15 @@ class Network:
         self._all_links = np.ones(self.n_links, dtype=bool)
         self.settle_step: int | None = None
         """With fixed delays: the step from which plan ages and acknowledgments stay constant."""
+        self.delay = np.ones(self.n_links, dtype=np.int64)
+        self._last_sent = NONE
+        self._run_start = 0
+        self._ring_step = np.full(size, NONE, dtype=np.int64)  # send step held by each ring row
         if self._static is not None:
             self.delay = self._static.copy()
             self._static_max = int(self._static.max(initial=0))
+            self._static_min = int(self._static.min())
             self.settle_step = self._static_max + 1
-        self.delay = np.ones(self.n_links, dtype=np.int64)
         self.shares = self.equal_shares.copy()
         self.bandwidth_used: np.ndarray = np.zeros(self.n_vehicles)
         self.loss.reset(self.n_links, rng)
@@ -205,15 +210,18 @@ class Network:
         Args:
             step: Current step k.
             plans: Each vehicle's predicted trajectory.
-            shares: Bandwidth shares (N_v, max_followers), rows on the simplex; ``None`` keeps
-                the equal split of eq. 7.40.
+            shares: Bandwidth shares (N_v, max_followers), rows in {s ≥ 0, Σ s ≤ 1}; ``None``
+                keeps the last ones (initially the equal split of eq. 7.40).
         """
         if shares is not None:
-            self.shares = shares
+            self.shares = np.array(shares, dtype=float)
         if self._static is not None:
             self._ring[step % self.plans.size] = plans
+            self._ring_step[step % self.plans.size] = step
             self.plans.counts["sent"] += self.n_links
-            self.step_index = step
+            if step != self._last_sent + 1:
+                self._run_start = step  # first step of the current unbroken run of sends
+            self.step_index = self._last_sent = step
             return
         t = step * self.settings.dt
         delay, limited, blocked = self.link_delays(t, self.shares)
@@ -250,8 +258,9 @@ class Network:
         # Acknowledge what arrived, over the reverse link (receiver's TX, sender's RX).
         ack_changed = self.acks.deliver(step)
         if ack_changed.any():
-            idx = np.flatnonzero(ack_changed)
-            self.acked_sent[idx] = self._ack_value[self.acks.held_sent[idx] % self.acks.size, idx]
+            ack_idx = np.flatnonzero(ack_changed)
+            slots = self.acks.held_sent[ack_idx] % self.acks.size
+            self.acked_sent[ack_idx] = self._ack_value[slots, ack_idx]
         if idx.size:
             reverse_delay, reverse_blocked = self._reverse_delays(step)
             lost = self.ack_loss.draw(self.rng)
@@ -266,19 +275,26 @@ class Network:
         """
         assert self._static is not None
         sent: np.ndarray = step - self._static
+        steady = (
+            step == self._delivered_step + 1
+            and step - self._static_max >= self._run_start
+            and step - self._static_min <= self._last_sent
+        )
         self._delivered_step = step
         changed: np.ndarray
-        if step < self._static_max:
-            changed = sent >= 0
+        if steady:  # every link gets the plan sent d_l steps ago (the usual case)
+            changed = self._all_links
+            self.held_plan[:] = self._ring[sent % self.plans.size, self.sender]
+            self.plans.held_sent[:] = sent
+            self.plans.counts["delivered"] += self.n_links
+        else:  # warm-up, repeated or draining deliveries: only plans actually sent and newer
+            really_sent = self._ring_step[sent % self.plans.size] == sent
+            changed = really_sent & (sent >= 0) & (sent > self.plans.held_sent)
             idx = np.flatnonzero(changed)
             if idx.size:
                 self.held_plan[idx] = self._ring[sent[idx] % self.plans.size, self.sender[idx]]
                 self.plans.held_sent[idx] = sent[idx]
-        else:
-            changed = self._all_links
-            self.held_plan[:] = self._ring[sent % self.plans.size, self.sender]
-            self.plans.held_sent[:] = sent
-        self.plans.counts["delivered"] += int(np.count_nonzero(changed))
+            self.plans.counts["delivered"] += int(idx.size)
         self.acked_sent[:] = self._held_before
         self._held_before[:] = self.plans.held_sent
         return changed
@@ -338,12 +354,8 @@ class Network:
         out = dict(self.plans.counts)
         if self._static is None:
             out["in_flight"] = self.plans.in_flight
-        else:  # sent at s, due at s + d_l: still pending if s + d_l > the last delivery step
-            sent_steps = self.step_index + 1 if out["sent"] else 0
-            pending = np.minimum(
-                self._static - (self._delivered_step - self.step_index), sent_steps
-            )
-            out["in_flight"] = int(np.clip(pending, 0, None).sum())
+        else:  # fixed delays: nothing is dropped or superseded, so the rest is in flight
+            out["in_flight"] = out["sent"] - out["delivered"]
         return out
 
 
