@@ -15,11 +15,19 @@ Example:
 
 from __future__ import annotations
 
+from drhc_env.controller import (
+    Controller,
+    ControllerError,
+    controller_names,
+    make_controller,
+    settings_from,
+)
 from drhc_env.env import FleetParallelEnv, parallel_env
 from drhc_env.graph import InteractionGraph
 from drhc_env.metrics import episode_metrics
 from drhc_env.models import MODELS, VehicleModel, make_model
 from drhc_env.registration import env_id, register_scenarios
+from drhc_env.runner import EpisodeResult, rollout
 from drhc_env.scenarios import ScenarioConfig, ScenarioError, list_scenarios, load_scenario
 from drhc_env.spec import AgentSpec
 
@@ -30,17 +38,24 @@ register_scenarios()
 __all__ = [
     "MODELS",
     "AgentSpec",
+    "Controller",
+    "ControllerError",
+    "EpisodeResult",
     "FleetParallelEnv",
     "InteractionGraph",
     "ScenarioConfig",
     "ScenarioError",
     "VehicleModel",
     "__version__",
+    "controller_names",
     "env_id",
     "episode_metrics",
     "list_scenarios",
     "load_scenario",
+    "make_controller",
     "make_model",
     "parallel_env",
     "register_scenarios",
+    "rollout",
+    "settings_from",
 ]

@@ -165,6 +165,9 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self._obs_has = self._leader_link >= 0
         self._obs_link = np.where(self._obs_has, self._leader_link, 0)
         self._obs_offsets = self._link_offset[self._obs_link] * self._obs_has[:, :, None]
+        self._obs_leader = (
+            np.where(self._obs_has, self._send[self._obs_link], 0) if len(arcs) else self._obs_link
+        )
         self._obs_fhas = self._follower_link >= 0
         self._obs_flink = np.where(self._obs_fhas, self._follower_link, 0)
         # Padded slots point at the network's never-written padding slot (index n_links).
@@ -532,6 +535,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         tnow = self._targets.at(k).copy()
         x = self.X.copy()
         offsets = self._obs_offsets.copy()
+        leader_targets = self._targets.at(k)[self._obs_leader] * self._obs_has[:, :, None]
         t = np.full((self.n_vehicles, 1), k * self.dt)
         self._age_total = (float((ages * mask).sum()), float(mask.sum()))
         obs = {
@@ -541,6 +545,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
                 "leader_plans": plans[i],
                 "leader_ages": ages[i],
                 "leader_offsets": offsets[i],
+                "leader_targets": leader_targets[i],
                 "leader_mask": mask[i],
                 "follower_delays": fdelay[i],
                 "ack_ages": acks[i],

@@ -10,7 +10,7 @@ from gymnasium import spaces
 from drhc_env.spec import AgentSpec
 
 OBS_KEYS = (
-    "state", "target", "leader_plans", "leader_ages", "leader_offsets",
+    "state", "target", "leader_plans", "leader_ages", "leader_offsets", "leader_targets",
     "leader_mask", "follower_delays", "ack_ages", "fault_flags", "time",
 )  # fmt: skip
 
@@ -20,14 +20,16 @@ def observation_space(
 ) -> spaces.Dict:
     """Per-agent observation (all float64; ages and delays in steps, time in s).
 
-    Keys: ``state`` (n,), ``target`` x^{c,i} now (n,), ``target_plan`` — only when the target's
-    future is known (``targets.knowledge = "trajectory"``) — the target over the horizon
-    (N+1, n), ``leader_plans`` newest plan held from each leader
-    (L, N+1, n), ``leader_ages`` their age d (L,), ``leader_offsets`` r^{ij} (L, n),
-    ``leader_mask`` 1 where a plan is held (L,), ``follower_delays`` current delay of each outgoing
-    link (F,), ``ack_ages`` age of the newest acknowledged packet per follower, −1 before the first
-    (F,), ``fault_flags`` ground-truth device faults touching [own device, leader links…]
-    (1 + L,), ``time`` t_k (1,).
+    Keys:
+        ``state`` (n,); ``target`` x^{c,i} now (n,); ``target_plan`` the target over the
+        horizon (N+1, n), only when its future is known (``targets.knowledge = "trajectory"``);
+        ``leader_plans`` newest plan held from each leader (L, N+1, n); ``leader_ages`` their
+        age d (L,); ``leader_offsets`` r^{ij} (L, n); ``leader_targets`` each leader's target
+        x^{c,j} now (L, n), known a priori and needed for its own cost on the tail (eq. 4.3c);
+        ``leader_mask`` 1 where a plan is held (L,); ``follower_delays`` current delay of each
+        outgoing link (F,); ``ack_ages`` age of the newest acknowledged packet per follower, −1
+        before the first (F,); ``fault_flags`` ground-truth device faults touching [own device,
+        leader links…] (1 + L,); ``time`` t_k (1,).
     """
     n, h = spec.model.n, spec.horizon_steps + 1
     lmax, fmax = max(spec.max_leaders, 1), max(spec.max_followers, 1)
@@ -42,6 +44,7 @@ def observation_space(
         "leader_plans": box(-inf, inf, (lmax, h, n)),
         "leader_ages": box(0, max_age, (lmax,)),
         "leader_offsets": box(-inf, inf, (lmax, n)),
+        "leader_targets": box(-inf, inf, (lmax, n)),
         "leader_mask": box(0, 1, (lmax,)),
         "follower_delays": box(0, max_delay, (fmax,)),
         "ack_ages": box(-1, max_age, (fmax,)),

@@ -1,0 +1,129 @@
+"""The controller protocol, validated settings and the plug-in registry (DESIGN §4, §6).
+
+Controllers live in other packages (``controllers/`` for the model-based ones, ``baselines/`` for
+learned ones, or a user's package) and register under the entry-point group
+``drhc_env.controllers``; ``drhc_env`` finds them by name without importing them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import types
+import typing
+from collections.abc import Mapping
+from importlib.metadata import entry_points
+from typing import Any, Protocol, TypeVar, runtime_checkable
+
+import numpy as np
+
+from drhc_env.spec import AgentSpec
+
+CONTROLLER_GROUP = "drhc_env.controllers"
+ALLOCATOR_GROUP = "drhc_env.allocators"
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A per-vehicle controller: it sees only its observation and its :class:`AgentSpec`.
+
+    ``act`` returns the env action ``{"u": (m,), "plan": (N+1, n)}`` (optionally ``"alloc"``).
+    Implementations keep their state inside and must pickle (store compiled CasADi ``Function``
+    objects, never ``Opti`` or raw symbols).
+
+    Attributes:
+        solver_failures: Number of solves that failed and fell back to the shifted plan.
+    """
+
+    solver_failures: int
+
+    def reset(self, spec: AgentSpec, seed: int | None = None) -> None:
+        """Prepare for a new episode of the vehicle described by ``spec``."""
+        ...
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Return the action for the observation of one step."""
+        ...
+
+
+class ControllerError(ValueError):
+    """A controller name, setting or scenario that cannot work; the message says why."""
+
+
+S = TypeVar("S")
+
+
+def settings_from(cls: type[S], values: Mapping[str, Any], owner: str) -> S:
+    """Build the settings dataclass ``cls`` from ``values``; unknown keys and wrong types raise.
+
+    Args:
+        cls: A dataclass whose fields have defaults and simple annotations (bool, int, float,
+            str, tuples, or ``X | None``).
+        values: The user's settings.
+        owner: Controller name, for error messages.
+    """
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(values) - set(fields))
+    if unknown:
+        raise ControllerError(f"{owner}: unknown setting(s) {unknown}; allowed: {sorted(fields)}")
+    hints = typing.get_type_hints(cls)
+    for key, value in values.items():
+        if not _type_ok(value, hints[key]):
+            raise ControllerError(
+                f"{owner}: setting {key!r} must be {_type_name(hints[key])}, got {value!r}"
+            )
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as e:
+        raise ControllerError(f"{owner}: {e}") from None
+
+
+def _type_ok(value: Any, hint: Any) -> bool:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        return any(_type_ok(value, h) for h in typing.get_args(hint))
+    if hint is type(None):
+        return value is None
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool)
+    if hint is int:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if origin is tuple:
+        return isinstance(value, (tuple, list))
+    if origin is typing.Literal:
+        return value in typing.get_args(hint)
+    if isinstance(hint, type):
+        return isinstance(value, hint)
+    return True
+
+
+def _type_name(hint: Any) -> str:
+    if typing.get_origin(hint) is typing.Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(hint))
+    return getattr(hint, "__name__", str(hint))
+
+
+def registered(group: str = CONTROLLER_GROUP) -> dict[str, Any]:
+    """Entry points of a plug-in group by name (not yet loaded)."""
+    return {ep.name: ep for ep in entry_points(group=group)}
+
+
+def controller_names() -> list[str]:
+    """Names of the registered controllers."""
+    return sorted(registered(CONTROLLER_GROUP))
+
+
+def make_controller(name: str, spec: AgentSpec, seed: int | None = None, **settings: Any) -> Any:
+    """Build the registered controller ``name`` for the vehicle of ``spec`` and reset it.
+
+    Raises:
+        ControllerError: for an unknown name (the message lists the registered ones), bad
+            settings, or a scenario the controller cannot handle.
+    """
+    eps = registered(CONTROLLER_GROUP)
+    if name not in eps:
+        known = ", ".join(sorted(eps)) or "none (install drhc-env with the 'mpc' extra)"
+        raise ControllerError(f"unknown controller {name!r}; registered controllers: {known}")
+    cls = eps[name].load()
+    controller = cls(**settings)
+    controller.reset(spec, seed)
+    return controller

@@ -1,0 +1,152 @@
+"""Closed-loop episodes: ``rollout(env, policies, seed) -> EpisodeResult`` (DESIGN §4)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from drhc_env.controller import make_controller
+from drhc_env.env import FleetParallelEnv
+from drhc_env.metrics import episode_metrics
+
+Policies = Mapping[str, Any] | Callable[[str], Any] | str
+
+
+@dataclass
+class EpisodeResult:
+    """Everything one closed-loop episode produced.
+
+    Attributes:
+        scenario: Scenario name.
+        controller: Controller name (or ``"mixed"``).
+        seed: Episode seed.
+        metrics: DESIGN §4 metrics (:func:`drhc_env.episode_metrics`).
+        states: (K + 1, N_v, n) states.
+        inputs: (K, N_v, m) applied (saturated) inputs.
+        targets: (K + 1, N_v, n) target states.
+        plans: (K, N_v, N + 1, n) broadcast plans.
+        solve_ms: (K, N_v) wall-clock time of each ``act`` call in ms (never in ``infos``).
+        solver_failures: Fallbacks to the shifted plan, summed over vehicles.
+        network: Message counters of the network.
+        extra: Controller-specific counters (summed over vehicles).
+    """
+
+    scenario: str
+    controller: str
+    seed: int
+    metrics: dict[str, Any]
+    states: np.ndarray
+    inputs: np.ndarray
+    targets: np.ndarray
+    plans: np.ndarray
+    solve_ms: np.ndarray
+    solver_failures: int
+    network: dict[str, int]
+    extra: dict[str, float] = field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        """The flat record ``drhc-bench run --json`` prints (every DESIGN §4 key)."""
+        finite = self.solve_ms[np.isfinite(self.solve_ms)]
+        out: dict[str, Any] = {
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "seed": self.seed,
+            **self.metrics,
+            "solve_ms_median": float(np.median(finite)) if finite.size else 0.0,
+            "solve_ms_p95": float(np.percentile(finite, 95)) if finite.size else 0.0,
+            "solver_failures": self.solver_failures,
+            "messages": self.network,
+        }
+        out.update(self.extra)
+        return out
+
+
+def make_policies(
+    env: FleetParallelEnv, policies: Policies, seed: int, **settings: Any
+) -> dict[str, Any]:
+    """Resolve ``policies`` into one reset controller per agent.
+
+    ``policies`` is a registered name, a factory ``agent -> controller`` or a mapping.
+    """
+    if isinstance(policies, str):
+        name = policies
+        return {
+            a: make_controller(name, env.agent_spec(a), seed + i, **settings)
+            for i, a in enumerate(env.possible_agents)
+        }
+    if callable(policies) and not isinstance(policies, Mapping):
+        out = {a: policies(a) for a in env.possible_agents}
+    else:
+        out = dict(policies)
+        missing = [a for a in env.possible_agents if a not in out]
+        if missing:
+            raise ValueError(f"policies missing for agent(s) {missing}")
+        for i, a in enumerate(env.possible_agents):
+            out[a].reset(env.agent_spec(a), seed + i)
+    return out
+
+
+def rollout(
+    env: FleetParallelEnv,
+    policies: Policies,
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+    **settings: Any,
+) -> EpisodeResult:
+    """Run one closed-loop episode.
+
+    Each agent's controller sees only its own observation (and its ``AgentSpec``); a controller
+    with a ``bind_env`` method is an oracle and is handed the env once (only ``centralized``).
+
+    Args:
+        env: The environment (reset here with ``seed``).
+        policies: A registered controller name (built with ``settings`` for every vehicle), a
+            factory ``agent -> controller`` or a mapping ``agent -> controller``.
+        seed: Episode seed; controller i is reset with ``seed + i``.
+        progress: Called as ``progress(step, total)`` after each step.
+        **settings: Controller settings when ``policies`` is a name.
+    """
+    obs, _ = env.reset(seed=seed)
+    ctrls = make_policies(env, policies, seed, **settings)
+    for c in ctrls.values():
+        if hasattr(c, "bind_env"):
+            c.bind_env(env)
+    total = env.max_steps
+    solve = np.full((total, env.n_vehicles), np.nan)
+    clock = time.perf_counter
+    k = 0
+    while env.agents:
+        actions = {}
+        for i, a in enumerate(env.agents):
+            t0 = clock()
+            actions[a] = ctrls[a].act(obs[a])
+            solve[k, i] = (clock() - t0) * 1e3
+        obs, *_ = env.step(actions)
+        k += 1
+        if progress is not None:
+            progress(k, total)
+    assert env.log is not None
+    log = env.log
+    extra: dict[str, float] = {}
+    for c in ctrls.values():
+        for key, value in getattr(c, "counters", dict)().items():
+            extra[key] = extra.get(key, 0.0) + value
+    names = {getattr(c, "name", type(c).__name__) for c in ctrls.values()}
+    return EpisodeResult(
+        scenario=env.config.name,
+        controller=names.pop() if len(names) == 1 else "mixed",
+        seed=seed,
+        metrics=episode_metrics(log),
+        states=log.states[: k + 1].copy(),
+        inputs=log.inputs[:k].copy(),
+        targets=log.targets,
+        plans=log.plans[:k].copy(),
+        solve_ms=solve[:k],
+        solver_failures=int(sum(getattr(c, "solver_failures", 0) for c in ctrls.values())),
+        network=env.network_stats(),
+        extra=extra,
+    )
