@@ -1,4 +1,4 @@
-"""``drhc-bench``: list scenarios, inspect them and benchmark the environment.
+"""``drhc-bench``: list scenarios, inspect them, run controllers and benchmark the environment.
 
 Run ``drhc-bench --help`` (or ``python -m drhc_env --help``).
 """
@@ -16,8 +16,10 @@ from typing import Any
 
 from rich.console import Console
 from rich.table import Table
+from rich.text import Text
 
 import drhc_env
+from drhc_env.cli_run import cmd_run, scenario_overrides
 from drhc_env.scenarios import ScenarioError, list_scenarios, load_scenario
 
 PLUGIN_GROUPS = {"controllers": "drhc_env.controllers", "allocators": "drhc_env.allocators"}
@@ -84,7 +86,7 @@ def cmd_list(args: argparse.Namespace, console: Console) -> int:
 
 def cmd_show(args: argparse.Namespace, console: Console) -> int:
     """``drhc-bench show SCENARIO``: the validated scenario, with graph, network and faults."""
-    cfg = load_scenario(args.scenario, **_overrides(args))
+    cfg = load_scenario(args.scenario, **scenario_overrides(args))
     model = cfg.make_model()
     g = cfg.graph
     info: dict[str, Any] = {
@@ -132,17 +134,6 @@ def cmd_show(args: argparse.Namespace, console: Console) -> int:
     else:
         console.print_json(json.dumps(info))
     return 0
-
-
-def _overrides(args: argparse.Namespace) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    if getattr(args, "delay", None) is not None:
-        out["delay"] = args.delay
-    if getattr(args, "fault", None):
-        out["faults"] = list(args.fault)
-    if getattr(args, "duration", None) is not None:
-        out["duration"] = args.duration
-    return out
 
 
 def cmd_perf(args: argparse.Namespace, console: Console) -> int:
@@ -212,6 +203,73 @@ def cmd_perf(args: argparse.Namespace, console: Console) -> int:
     return 0
 
 
+def _add_scenario_overrides(p: argparse.ArgumentParser) -> None:
+    """``--delay``, ``--fault`` and ``--duration`` (DESIGN §4)."""
+    p.add_argument(
+        "--delay",
+        type=int,
+        metavar="D",
+        help="every inter-vehicle link delivers with delay D steps for the whole episode"
+        " (D=1: delay-free); links of a faulty device follow the fault's delay",
+    )
+    p.add_argument(
+        "--fault",
+        action="append",
+        metavar="V@T[:D]",
+        help="vehicle V's high-performance device fails at T s; its links then run with delay"
+        " D steps (default: from the bandwidth model). Repeatable. Given at least once, these"
+        " faults REPLACE the scenario's own faults",
+    )
+    p.add_argument("--duration", type=float, metavar="SEC", help="episode length in s")
+
+
+def _add_run_parser(sub: Any) -> None:
+    """The ``run`` subcommand."""
+    rn = sub.add_parser(
+        "run",
+        help="closed-loop episode(s) of one or several controllers",
+        description="Run one closed-loop episode and print its metrics. With several -c, run"
+        " every controller on the same scenario, seed, delays and faults and compare them"
+        " side by side.",
+    )
+    rn.add_argument("scenario", help="shipped scenario name or path to a .toml file")
+    rn.add_argument(
+        "-c",
+        "--controller",
+        action="append",
+        required=True,
+        dest="controllers",
+        metavar="CONTROLLER",
+        help="registered controller (see 'drhc-bench list'); repeat to compare controllers",
+    )
+    _add_scenario_overrides(rn)
+    rn.add_argument(
+        "--allocator", metavar="A", help="registered bandwidth allocator (see 'drhc-bench list')"
+    )
+    rn.add_argument("--seed", type=int, default=0, metavar="S", help="episode seed (default 0)")
+    rn.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        dest="settings",
+        metavar="KEY=VALUE",
+        help="controller setting, e.g. --set solver=ipopt (VALUE is parsed as JSON if it can"
+        " be, else taken as text); CONTROLLER.KEY=VALUE sets it for one controller only."
+        " Repeatable",
+    )
+    rn.add_argument(
+        "--json",
+        action="store_true",
+        help="print exactly one JSON object: the episode summary, or {\"runs\": [...]} with"
+        " several -c",
+    )
+    rn.add_argument(
+        "--plot", metavar="FILE.png", help="write trajectories, formation error and distances"
+    )
+    rn.add_argument("--gif", metavar="FILE.gif", help="write an animation of the episode(s)")
+    rn.set_defaults(func=cmd_run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``drhc-bench`` argument parser."""
     p = argparse.ArgumentParser(
@@ -225,11 +283,10 @@ def build_parser() -> argparse.ArgumentParser:
     ls.set_defaults(func=cmd_list)
     sh = sub.add_parser("show", help="print a validated scenario")
     sh.add_argument("scenario", help="shipped scenario name or path to a .toml file")
-    sh.add_argument("--delay", type=int, help="delay in steps on every healthy link")
-    sh.add_argument("--fault", action="append", metavar="V@T[:D]", help="vehicle V fails at T s")
-    sh.add_argument("--duration", type=float, help="episode length in s")
+    _add_scenario_overrides(sh)
     sh.add_argument("--json", action="store_true", help="print one JSON object")
     sh.set_defaults(func=cmd_show)
+    _add_run_parser(sub)
     pf = sub.add_parser("perf", help="performance benchmark (DESIGN §7)")
     pf.add_argument("--json", action="store_true", help="print one JSON object")
     pf.add_argument("--seconds", type=float, default=1.5, help="wall time per measurement")
@@ -239,6 +296,11 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _error(e: BaseException) -> None:
+    """Print ``error: <message>`` on stderr (the message verbatim: no markup, no highlighting)."""
+    Console(stderr=True).print(Text.assemble(("error: ", "bold red"), str(e)), highlight=False)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``drhc-bench``."""
     args = build_parser().parse_args(argv)
@@ -246,8 +308,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         code: int = args.func(args, console)
     except (ScenarioError, ValueError) as e:
-        Console(stderr=True).print(f"[bold red]error:[/] {e}")
+        _error(e)
         return 2
+    except OSError as e:
+        _error(e)
+        return 1
+    except KeyboardInterrupt:
+        Console(stderr=True).print("interrupted")
+        return 130
     return code
 
 

@@ -104,11 +104,13 @@ def test_reward_is_minus_stage_cost(scenario: str) -> None:
         )
 
 
-def test_formation_lti_3_target_is_moving_point_plus_slot() -> None:
-    """x^{c,i}(t) of §4.2.1: the point moves linearly (25, 25) → (45, 0) over 40 s, plus slot i."""
-    env = FleetParallelEnv("formation_lti_3")
+@pytest.mark.parametrize("shared", [True, False])
+def test_formation_lti_3_target_is_moving_point_plus_slot(shared: bool) -> None:
+    """x^{c,i}(t) of §4.2.1: the point moves linearly (25, 25) → (45, 0) over 40 s; the scenario
+    shares it (in_formation = false), the override adds each vehicle's slot."""
+    env = FleetParallelEnv("formation_lti_3", targets__in_formation=not shared)
     env.reset(seed=0)
-    slots = np.asarray(env.config.formation.slots, dtype=float)
+    slots = np.zeros((3, 2)) if shared else np.asarray(env.config.formation.slots, dtype=float)
     for k in (0, 1, 100, 399):
         t = k * env.dt
         point = np.array([25.0, 25.0]) + (np.array([45.0, 0.0]) - [25.0, 25.0]) * t / 40.0

@@ -1,0 +1,142 @@
+"""The decentralized cost of the thesis, in one place (eqs. 2.32 and 4.3).
+
+Both back-ends (the condensed QP of LTI models and the NLP of nonlinear ones) build their problem
+from the :class:`CostBlock` list of :func:`cost_blocks`, so the cost is written once.
+
+Time discretization (the quadrature of the integrals): the horizon [t_k, t_k + T] has N = T/δ
+intervals; the state terms use the right end of each interval (h = 1 … N, x_0 is fixed) and the
+input terms the left end (h = 0 … N − 1, the zero-order-hold input), each weighted by δ; the
+terminal term is ‖x_N − x^c‖²_P. With a leader's plan of age d (sent at t_{k−d}), the coupling of
+eq. 4.3b pairs own sample h with the plan's sample h + d while h + d ≤ N, and with the tail
+sample s = h − N + d of the estimated continuation beyond t_{k−d} + T otherwise. The tail
+(eq. 4.3c) starts at the plan's last sample (4.5c) and carries its own cost
+Σ_s δ(‖y_s − x^{c,j}‖²_Q + ‖v_{s−1}‖²_R) + ‖y_d − x^{c,j}‖²_P.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from drhc_env.spec import AgentSpec
+
+
+@dataclass(frozen=True)
+class LeaderTerm:
+    """How one leader enters the cost this step.
+
+    Attributes:
+        slot: Leader slot in the observation.
+        delay: Age d used to align the plan (1 for ``"as_current"``).
+        tail: Length of the estimated tail (decision variables), 0 if the tail is fixed.
+    """
+
+    slot: int
+    delay: int
+    tail: int
+
+
+def coupling_pattern(
+    obs: Mapping[str, np.ndarray], mode: str, horizon: int, max_tail: int
+) -> tuple[LeaderTerm, ...]:
+    """The leader terms for this observation (their structure fixes the problem's shape)."""
+    if mode == "none":
+        return ()
+    out = []
+    for slot in np.flatnonzero(obs["leader_mask"] > 0.5):
+        age = round(float(obs["leader_ages"][slot]))
+        d = 1 if mode == "as_current" else min(max(age, 1), max_tail)
+        tail = d if mode in ("estimate", "as_current") else 0
+        out.append(LeaderTerm(int(slot), d, tail))
+    return tuple(out)
+
+
+def aligned_references(
+    obs: Mapping[str, np.ndarray],
+    pattern: tuple[LeaderTerm, ...],
+    mode: str,
+    horizon: int,
+    free_step: Callable[[np.ndarray], np.ndarray],
+) -> np.ndarray:
+    """Each leader's known state at t_k + h δ, h = 0 … N (NaN where a tail variable stands in).
+
+    Args:
+        obs: The observation.
+        pattern: Leader terms of this step.
+        mode: Tail mode (see :class:`~controllers.settings.DRHCSettings`).
+        horizon: N.
+        free_step: One step of the leader's dynamics with zero input (for ``"zero_input"``).
+
+    Returns:
+        Array (len(pattern), N + 1, n).
+    """
+    plans = obs["leader_plans"]
+    n = plans.shape[-1]
+    out = np.full((len(pattern), horizon + 1, n), np.nan)
+    for row, term in enumerate(pattern):
+        plan = plans[term.slot]
+        if mode == "hold_last":
+            out[row] = plan[0]
+            continue
+        d = term.delay
+        known = max(0, horizon + 1 - d)
+        out[row, :known] = plan[d : d + known] if d <= horizon else plan[:0]
+        if mode == "zero_input":
+            y = plan[-1]
+            for s in range(1, d + 1):
+                y = free_step(y)
+                h = horizon - d + s
+                if 0 <= h <= horizon:
+                    out[row, h] = y
+    return out
+
+
+@dataclass(frozen=True)
+class CostBlock:
+    """One weighted residual ‖z − ref‖²_W of the cost.
+
+    Attributes:
+        kind: ``"own_x"`` (own state at ``index``, ref = own target), ``"own_u"`` (own input),
+            ``"couple_ref"`` (own state − known leader state − r^{ij}),
+            ``"couple_tail"`` (own state − tail state − r^{ij}), ``"tail_x"`` (tail state −
+            the leader's target), ``"tail_u"`` (tail input).
+        index: Horizon index h (own terms, couplings) or tail index s (tail terms).
+        row: Row of the leader term in the pattern (−1 for own terms).
+        weight: Weight matrix W.
+        tail_index: For ``"couple_tail"``: the tail sample s paired with own sample h.
+    """
+
+    kind: str
+    index: int
+    row: int
+    weight: np.ndarray
+    tail_index: int = -1
+
+
+def cost_blocks(spec: AgentSpec, p: np.ndarray, pattern: tuple[LeaderTerm, ...]) -> list[CostBlock]:
+    """The residual blocks of J^i (eq. 2.32 when every d = 1, eq. 4.3 otherwise).
+
+    Args:
+        spec: The vehicle's a-priori knowledge (N, δ, Q, R, S).
+        p: Terminal penalty P (also used for the leaders' tails: the fleet is homogeneous).
+        pattern: Leader terms of this step.
+    """
+    n_h, dt = spec.horizon_steps, spec.dt
+    q, r, s = dt * spec.Q, dt * spec.R, dt * spec.S
+    blocks = [CostBlock("own_x", h, -1, q) for h in range(1, n_h + 1)]
+    blocks.append(CostBlock("own_x", n_h, -1, p))
+    blocks += [CostBlock("own_u", h, -1, r) for h in range(n_h)]
+    for row, term in enumerate(pattern):
+        d = term.delay
+        for h in range(1, n_h + 1):
+            if term.tail and h + d > n_h:
+                blocks.append(CostBlock("couple_tail", h, row, s, tail_index=h - n_h + d))
+            else:
+                blocks.append(CostBlock("couple_ref", h, row, s))
+        if term.tail:
+            blocks += [CostBlock("tail_x", k, row, q) for k in range(1, term.tail + 1)]
+            blocks.append(CostBlock("tail_x", term.tail, row, p))
+            blocks += [CostBlock("tail_u", k, row, r) for k in range(term.tail)]
+    return blocks

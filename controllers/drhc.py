@@ -1,0 +1,196 @@
+"""The decentralized receding horizon controllers of the thesis and their classic variants.
+
+All of them solve the same problem (:mod:`controllers.cost`) and differ only in how they treat
+their leaders' plans (:class:`~controllers.settings.DRHCSettings`):
+
+=====================  =======================================================================
+``drhc``               Alg. 2.2: the newest plan is used as if it were one step old
+``delayed_drhc``       Alg. 4.1: plans aligned by their age, tails estimated (eqs. 4.3–4.5)
+``zero_input_tail``    plans aligned, tail propagated with u = 0 ("without tail cost", §4.2.1)
+``hold_last``          leaders assumed to stay at their last broadcast state (refs [121–123])
+``noncooperative``     no coupling (S = 0): the floor of the cooperation objective
+=====================  =======================================================================
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+
+from controllers.cost import LeaderTerm, aligned_references, coupling_pattern
+from controllers.qp import CondensedQP, Solution
+from controllers.settings import DRHCSettings
+from controllers.terminal import lqr_gain, lyapunov_terminal_penalty
+from drhc_env.controller import ControllerError, settings_from
+from drhc_env.spec import AgentSpec
+
+
+class DRHCController:
+    """One vehicle's DRHC controller (build once per coupling pattern, solve every step).
+
+    Args:
+        **settings: Fields of :class:`~controllers.settings.DRHCSettings` (unknown keys raise).
+
+    On a solver failure it never crashes: it applies the previous plan shifted by one step with
+    the terminal controller appended (the feasible candidate of Theorem 6.1, eq. 6.8a) and counts
+    the failure in :attr:`solver_failures`.
+    """
+
+    name: ClassVar[str] = "delayed_drhc"
+    default_tail: ClassVar[str] = "estimate"
+
+    def __init__(self, **settings: Any) -> None:
+        self.settings = settings_from(
+            DRHCSettings, {"tail": self.default_tail, **settings}, self.name
+        )
+        self.solver_failures = 0
+        self.solves = 0
+        self.constrained_solves = 0
+        self._spec: AgentSpec | None = None
+
+    # -- protocol -------------------------------------------------------------------------
+    def reset(self, spec: AgentSpec, seed: int | None = None) -> None:
+        """Prepare the problems of the vehicle ``spec`` describes (P, K, back-end)."""
+        model = spec.model
+        st = self.settings
+        want_qp = st.solver == "qp" or (st.solver == "auto" and model.is_lti)
+        if want_qp and not model.is_lti:
+            raise ControllerError(
+                f"{self.name}: solver='qp' needs an LTI model; {model.name!r} is nonlinear"
+                " (use solver='nlp' or 'auto')"
+            )
+        self._backend = "qp" if want_qp else "nlp"
+        self._spec = spec
+        zero_x, zero_u = np.zeros(model.n), np.zeros(model.m)
+        a, b = model.linearize(zero_x, zero_u)
+        neighbours = len(spec.leaders) + len(spec.followers)
+        try:
+            p_lyap, k_gain, _ = lyapunov_terminal_penalty(a, b, spec.Q, spec.R, spec.S, neighbours)
+        except (ValueError, np.linalg.LinAlgError):
+            p_lyap, k_gain = None, lqr_gain(a, b, spec.Q + 1e-9 * np.eye(model.n), spec.R)
+        if st.terminal == "scenario" and spec.P is not None:
+            self.P = spec.P
+        elif p_lyap is not None:
+            self.P = p_lyap
+        else:
+            raise ControllerError(f"{self.name}: no terminal penalty P for model {model.name!r}")
+        self.K = k_gain
+        self._stepper = model.make_stepper(spec.dt)
+        self._zero_u = zero_u
+        self._problems: dict[tuple[LeaderTerm, ...], Any] = {}
+        self._prev: Solution | None = None
+        self.solver_failures = self.solves = self.constrained_solves = 0
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """Solve P_D^i(t_k) for this observation; return u and the plan to broadcast."""
+        spec = self._spec
+        if spec is None:
+            raise RuntimeError(f"{self.name}: call reset(spec) before act()")
+        st = self.settings
+        x0 = np.asarray(obs["state"], dtype=float)
+        xc = np.asarray(obs["target"], dtype=float)
+        pattern = coupling_pattern(obs, st.tail, spec.horizon_steps, st.max_tail)
+        problem = self._problems.get(pattern)
+        if problem is None:
+            problem = self._problems[pattern] = self._build(pattern)
+        refs = aligned_references(obs, pattern, st.tail, spec.horizon_steps, self._free_step)
+        slots = [t.slot for t in pattern]
+        theta = problem.theta(
+            x0,
+            xc,
+            refs,
+            obs["leader_offsets"][slots],
+            obs["leader_targets"][slots],
+            obs["leader_plans"][slots, -1],
+        )
+        self.solves += 1
+        sol = problem.solve(theta, x0)
+        self.constrained_solves += int(sol.constrained)
+        forced = st.fail_every > 0 and self.solves % st.fail_every == 0
+        if forced or not sol.success or not np.all(np.isfinite(sol.u)):
+            self.solver_failures += 1
+            sol = self._fallback(x0, xc)
+        self._prev = sol
+        u0 = np.clip(sol.u[0], spec.model.u_min, spec.model.u_max)
+        return {"u": u0, "plan": sol.x}
+
+    def counters(self) -> dict[str, float]:
+        """Per-episode counters reported by the runner."""
+        return {"solves": self.solves, "constrained_solves": self.constrained_solves}
+
+    # -- internals ----------------------------------------------------------------------------
+    def _free_step(self, y: np.ndarray) -> np.ndarray:
+        out: np.ndarray = self._stepper(y, self._zero_u)
+        return out
+
+    def _build(self, pattern: tuple[LeaderTerm, ...]) -> Any:
+        spec = self._spec
+        assert spec is not None
+        if self._backend == "qp":
+            from drhc_env.models import LTIModel
+
+            assert isinstance(spec.model, LTIModel)
+            return CondensedQP(spec, spec.model, self.P, pattern, self.settings.speed_sides)
+        from controllers.nlp import NonlinearProblem
+
+        return NonlinearProblem(spec, spec.model, self.P, pattern, self.settings)
+
+    def _fallback(self, x0: np.ndarray, xc: np.ndarray) -> Solution:
+        """Eq. 6.8a: the previous inputs shifted by one step, the terminal law appended."""
+        spec = self._spec
+        assert spec is not None
+        model, nh = spec.model, spec.horizon_steps
+        if self._prev is not None:
+            shifted = list(self._prev.u[1:])
+            tail_from = self._prev.x[-1]
+        else:
+            shifted, tail_from = [], x0
+        u = np.empty((nh, model.m))
+        x = np.empty((nh + 1, model.n))
+        x[0] = x0
+        for h in range(nh):
+            if h < len(shifted):
+                u[h] = shifted[h]
+            else:
+                ref = tail_from if h == len(shifted) and self._prev is not None else x[h]
+                u[h] = self.K @ (ref - xc)
+            u[h] = np.clip(u[h], model.u_min, model.u_max)
+            x[h + 1] = self._stepper(x[h], u[h])
+        return Solution(u, x, False, False)
+
+
+class DelayedDRHC(DRHCController):
+    """Alg. 4.1: delayed plans aligned by age, the missing tail estimated (eqs. 4.3–4.5)."""
+
+    name = "delayed_drhc"
+    default_tail = "estimate"
+
+
+class DRHC(DRHCController):
+    """Alg. 2.2: delay-free DRHC, using the newest plan as if it were current (one step old)."""
+
+    name = "drhc"
+    default_tail = "as_current"
+
+
+class ZeroInputTail(DRHCController):
+    """Delayed plans aligned by age; their tail propagated with zero input (no tail cost)."""
+
+    name = "zero_input_tail"
+    default_tail = "zero_input"
+
+
+class HoldLast(DRHCController):
+    """Leaders assumed to stay at the last state they broadcast (refs [121–123])."""
+
+    name = "hold_last"
+    default_tail = "hold_last"
+
+
+class NonCooperative(DRHCController):
+    """No coupling with the leaders (S = 0): each vehicle only tracks its target."""
+
+    name = "noncooperative"
+    default_tail = "none"

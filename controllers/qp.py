@@ -1,0 +1,277 @@
+"""The DRHC problem of an LTI vehicle as a condensed QP (eqs. 2.32 / 4.3–4.5).
+
+States are eliminated with the exact ZOH discretization (x_h = Φ_h x_0 + Γ_h U), so the decision
+vector is z = [U; V_1; …] (own inputs and each estimated tail's inputs). Every per-step datum
+(x_0, the targets, the leaders' aligned plans, offsets, tail starts) enters through one parameter
+vector θ, and every residual of the cost is affine in (z, θ). Hence
+
+* the unconstrained optimum is z* = K θ with K precomputed once per coupling pattern (one
+  matrix-vector product per solve), and it *is* the constrained optimum whenever it satisfies the
+  constraints (the problem is convex);
+* otherwise the QP min ½ z′Hz + (Gθ)′z s.t. box(U), box(V), polygonal speed bounds is solved by
+  CasADi's DAQP interface (a dense active-set solver).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from controllers.cost import CostBlock, LeaderTerm, cost_blocks
+from drhc_env.models import LTIModel
+from drhc_env.spec import AgentSpec
+
+
+@dataclass
+class Solution:
+    """A solved (or failed) DRHC problem.
+
+    Attributes:
+        u: Own inputs (N, m).
+        x: Own predicted states (N + 1, n), x[0] = current state.
+        success: Whether the solver reported success.
+        constrained: Whether the constrained solver was needed.
+    """
+
+    u: np.ndarray
+    x: np.ndarray
+    success: bool
+    constrained: bool
+
+
+def _sqrtm_psd(w: np.ndarray) -> np.ndarray:
+    vals, vecs = np.linalg.eigh(0.5 * (w + w.T))
+    out: np.ndarray = (vecs * np.sqrt(np.clip(vals, 0.0, None))) @ vecs.T
+    return out
+
+
+class CondensedQP:
+    """The QP of one vehicle for one coupling pattern (built once, solved every step).
+
+    Args:
+        spec: The vehicle's a-priori knowledge.
+        model: Its LTI model (also the leaders' model).
+        p: Terminal penalty.
+        pattern: Leader terms (slots, delays, tail lengths).
+        speed_sides: Sides of the polygon inscribed in ‖v‖ ≤ v_max.
+    """
+
+    def __init__(
+        self,
+        spec: AgentSpec,
+        model: LTIModel,
+        p: np.ndarray,
+        pattern: tuple[LeaderTerm, ...],
+        speed_sides: int = 16,
+    ) -> None:
+        stepper = model.make_stepper(spec.dt)
+        ad, bd = stepper.ad, stepper.bd
+        n, m, nh = model.n, model.m, spec.horizon_steps
+        self.n, self.m, self.nh, self.pattern = n, m, nh, pattern
+        rows = len(pattern)
+        tails = [t.tail for t in pattern]
+        # z = [U (nh·m), V_row (tail·m) …]
+        z_off = np.cumsum([0, nh * m, *[t * m for t in tails]])
+        self.nz = nz = int(z_off[-1])
+        # θ = [x0, xc, refs (rows, nh+1, n), offsets, leader targets, y0 (rows, n each)]
+        th_x0, th_xc = 0, n
+        th_ref = 2 * n
+        th_off = th_ref + rows * (nh + 1) * n
+        th_lxc = th_off + rows * n
+        th_y0 = th_lxc + rows * n
+        self.ntheta = nth = th_y0 + rows * n
+        self._theta_layout = (th_ref, th_off, th_lxc, th_y0)
+
+        powers = [np.eye(n)]
+        for _ in range(max([nh, *tails])):
+            powers.append(ad @ powers[-1])
+
+        def gamma(h: int, width: int) -> np.ndarray:
+            """Γ_h: effect of the first ``width`` inputs on the state after h steps."""
+            g = np.zeros((n, width * m))
+            for j in range(h):
+                g[:, j * m : (j + 1) * m] = powers[h - 1 - j] @ bd
+            return g
+
+        self._phi = np.array(powers[: nh + 1])  # (nh+1, n, n)
+        self._gamma = np.array([gamma(h, nh) for h in range(nh + 1)])  # (nh+1, n, nh·m)
+
+        blocks = cost_blocks(spec, p, pattern)
+        a_rows, b_rows = [], []
+        for blk in blocks:
+            a_blk, b_blk = self._affine_block(blk, powers, gamma, z_off, th_x0, th_xc, nth)
+            w = _sqrtm_psd(blk.weight)
+            a_rows.append(w @ a_blk)
+            b_rows.append(w @ b_blk)
+        a_w = np.vstack(a_rows)  # residual_w = a_w z − b_w θ
+        b_w = np.vstack(b_rows)
+        hess = a_w.T @ a_w
+        hess = 0.5 * (hess + hess.T)
+        self._k = np.linalg.solve(hess + 1e-12 * np.eye(nz), a_w.T @ b_w)  # z* = K θ
+        self._h = 2 * hess
+        self._g = -2 * a_w.T @ b_w  # gradient = H z + G θ
+
+        # Bounds: own inputs in U, tail inputs in U^j (homogeneous fleet).
+        self.lbz = np.tile(model.u_min, nz // m)
+        self.ubz = np.tile(model.u_max, nz // m)
+        # Planar velocity of a state is C_v x (linear for LTI models).
+        cv = np.stack([model.planar_velocity(e) for e in np.eye(n)], axis=1)  # (2, n)
+        self.vmax = model.speed_max
+        vel_z, vel_t = [], []  # velocity at each own and tail sample = vel_z z + vel_t θ
+        for h in range(1, nh + 1):
+            vz = np.zeros((2, nz))
+            vz[:, : nh * m] = cv @ self._gamma[h]
+            vt = np.zeros((2, nth))
+            vt[:, th_x0 : th_x0 + n] = cv @ self._phi[h]
+            vel_z.append(vz)
+            vel_t.append(vt)
+        for row, t in enumerate(tails):
+            for s in range(1, t + 1):
+                vz = np.zeros((2, nz))
+                vz[:, z_off[1 + row] : z_off[2 + row]] = cv @ gamma(s, t)
+                vt = np.zeros((2, nth))
+                vt[:, th_y0 + row * n : th_y0 + (row + 1) * n] = cv @ powers[s]
+                vel_z.append(vz)
+                vel_t.append(vt)
+        self._vel_z = np.vstack(vel_z) if vel_z else np.zeros((0, nz))
+        self._vel_t = np.vstack(vel_t) if vel_t else np.zeros((0, nth))
+        self._speed_bounded = math.isfinite(self.vmax) and len(self._vel_z) > 0
+        if self._speed_bounded:
+            ang = 2 * np.pi * np.arange(speed_sides) / speed_sides
+            face = np.stack([np.cos(ang), np.sin(ang)], axis=1)  # (sides, 2)
+            self._poly_rhs = self.vmax * math.cos(math.pi / speed_sides)
+            samples = len(self._vel_z) // 2
+            self._c_z = np.vstack([face @ self._vel_z[2 * i : 2 * i + 2] for i in range(samples)])
+            self._c_t = np.vstack([face @ self._vel_t[2 * i : 2 * i + 2] for i in range(samples)])
+        self._solver: Any = None
+        self._warm: dict[str, np.ndarray] | None = None
+
+    def _affine_block(
+        self,
+        blk: CostBlock,
+        powers: list[np.ndarray],
+        gamma: Any,
+        z_off: np.ndarray,
+        th_x0: int,
+        th_xc: int,
+        nth: int,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(A, B) with residual = A z − B θ for one cost block."""
+        n, m, nh, nz = self.n, self.m, self.nh, self.nz
+        th_ref, th_off, th_lxc, th_y0 = self._theta_layout
+        eye = np.eye(n)
+        if blk.kind == "own_u":
+            a = np.zeros((m, nz))
+            a[:, blk.index * m : (blk.index + 1) * m] = np.eye(m)
+            return a, np.zeros((m, nth))
+        a = np.zeros((n, nz))
+        b = np.zeros((n, nth))
+        row = blk.row
+        if blk.kind in ("own_x", "couple_ref", "couple_tail"):
+            h = blk.index
+            a[:, : nh * m] = self._gamma[h]
+            b[:, th_x0 : th_x0 + n] = -self._phi[h]
+        if blk.kind == "own_x":
+            b[:, th_xc : th_xc + n] = eye
+        elif blk.kind == "couple_ref":
+            ref = th_ref + (row * (nh + 1) + blk.index) * n
+            b[:, ref : ref + n] += eye
+            b[:, th_off + row * n : th_off + (row + 1) * n] += eye
+        elif blk.kind == "couple_tail":
+            s, t = blk.tail_index, self.pattern[row].tail
+            a[:, z_off[1 + row] : z_off[2 + row]] = -gamma(s, t)
+            b[:, th_y0 + row * n : th_y0 + (row + 1) * n] += powers[s]
+            b[:, th_off + row * n : th_off + (row + 1) * n] += eye
+        elif blk.kind == "tail_x":
+            s, t = blk.index, self.pattern[row].tail
+            a[:, z_off[1 + row] : z_off[2 + row]] = gamma(s, t)
+            b[:, th_y0 + row * n : th_y0 + (row + 1) * n] = -powers[s]
+            b[:, th_lxc + row * n : th_lxc + (row + 1) * n] = eye
+        elif blk.kind == "tail_u":
+            s = blk.index
+            a = np.zeros((m, nz))
+            lo = z_off[1 + row] + s * m
+            a[:, lo : lo + m] = np.eye(m)
+            return a, np.zeros((m, nth))
+        else:  # pragma: no cover - cost_blocks only produces the kinds above
+            raise ValueError(f"unknown cost block {blk.kind!r}")
+        return a, b
+
+    def theta(
+        self,
+        x0: np.ndarray,
+        xc: np.ndarray,
+        refs: np.ndarray,
+        offsets: np.ndarray,
+        leader_xc: np.ndarray,
+        y0: np.ndarray,
+    ) -> np.ndarray:
+        """Stack the per-step data into θ (unused reference samples, NaN, become 0)."""
+        return np.concatenate(
+            [x0, xc, np.nan_to_num(refs, nan=0.0).ravel(), offsets.ravel(), leader_xc.ravel(),
+             y0.ravel()]
+        )  # fmt: skip
+
+    def feasible(self, z: np.ndarray, theta: np.ndarray, tol: float = 1e-9) -> bool:
+        """Whether z satisfies the input boxes and the true speed bound ‖v‖ ≤ v_max."""
+        if np.any(z < self.lbz - tol) or np.any(z > self.ubz + tol):
+            return False
+        if not self._speed_bounded:
+            return True
+        v = (self._vel_z @ z + self._vel_t @ theta).reshape(-1, 2)
+        return bool(np.all(np.einsum("ij,ij->i", v, v) <= self.vmax**2 * (1 + 1e-9)))
+
+    def solve(self, theta: np.ndarray, x0: np.ndarray) -> Solution:
+        """Solve for θ; the unconstrained optimum is used whenever it is feasible."""
+        z = self._k @ theta
+        constrained = not self.feasible(z, theta)
+        success = True
+        if constrained:
+            z, success = self._solve_constrained(theta)
+        nh, m = self.nh, self.m
+        u = z[: nh * m].reshape(nh, m)
+        x = np.einsum("hij,j->hi", self._phi, x0) + self._gamma @ z[: nh * m]
+        return Solution(u, x, success, constrained)
+
+    def _solve_constrained(self, theta: np.ndarray) -> tuple[np.ndarray, bool]:
+        import casadi as ca
+
+        if self._solver is None:
+            self._build_solver(ca)
+        args: dict[str, Any] = {
+            "h": self._h,
+            "g": self._g @ theta,
+            "lbx": self.lbz,
+            "ubx": self.ubz,
+        }
+        if self._speed_bounded:
+            args["a"] = self._c_z
+            args["uba"] = self._poly_rhs - self._c_t @ theta
+            args["lba"] = -np.inf * np.ones(len(self._c_z))
+        if self._warm is not None:
+            args.update(self._warm)
+        sol = self._solver(**args)
+        ok = bool(self._solver.stats().get("success", False))
+        z = np.asarray(sol["x"]).ravel()
+        if ok and np.all(np.isfinite(z)):
+            self._warm = {"x0": z, "lam_x0": np.asarray(sol["lam_x"]).ravel()}
+            if self._speed_bounded:
+                self._warm["lam_a0"] = np.asarray(sol["lam_a"]).ravel()
+        else:
+            self._warm = None
+        return z, ok and bool(np.all(np.isfinite(z)))
+
+    def _build_solver(self, ca: Any) -> None:
+        struct = {"h": ca.DM(self._h).sparsity()}
+        if self._speed_bounded:
+            struct["a"] = ca.DM(self._c_z).sparsity()
+        # DAQP (dense active set): as fast as qpOASES on these problems, and silent.
+        self._solver = ca.conic("drhc_qp", "daqp", struct, {"error_on_fail": False})
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_solver"] = None  # rebuilt on the first constrained solve after unpickling
+        return state

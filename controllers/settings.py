@@ -1,0 +1,45 @@
+"""Settings of the DRHC controllers (validated: unknown keys and wrong types raise)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+TAILS = ("estimate", "zero_input", "hold_last", "as_current", "none")
+
+
+@dataclass(frozen=True)
+class DRHCSettings:
+    """How a DRHC controller treats its leaders' plans and solves its problem.
+
+    Attributes:
+        tail: ``"estimate"`` — the tail of each delayed plan is estimated with extra decision
+            variables (eqs. 4.3–4.5, Alg. 4.1); ``"zero_input"`` — the tail is the plan's end
+            propagated with u = 0 (the thesis's "without tail cost"); ``"hold_last"`` — each
+            leader stays at the last state it broadcast (refs [121–123]); ``"as_current"`` — the
+            newest plan is used as if it were one step old (Alg. 2.2); ``"none"`` — no coupling
+            (S = 0, non-cooperative).
+        terminal: ``"scenario"`` uses the scenario's P (the Lyapunov P if it gives none);
+            ``"lyapunov"`` always uses the P of Lemma 6.1.
+        solver: ``"auto"`` (QP for LTI models, NLP otherwise), ``"qp"``, ``"nlp"``.
+        nlp_solver: CasADi NLP plug-in for nonlinear models: ``"sqpmethod"`` or ``"ipopt"``.
+        speed_sides: Sides of the inscribed polygon that replaces ‖v‖ ≤ v_max in QPs.
+        max_tail: Longest tail (steps) estimated; older plans are aged to this (bounded size).
+        fail_every: Testing hook — declare every n-th solve failed (0: never).
+    """
+
+    tail: Literal["estimate", "zero_input", "hold_last", "as_current", "none"] = "estimate"
+    terminal: Literal["scenario", "lyapunov"] = "scenario"
+    solver: Literal["auto", "qp", "nlp"] = "auto"
+    nlp_solver: Literal["sqpmethod", "ipopt"] = "sqpmethod"
+    speed_sides: int = 16
+    max_tail: int = 64
+    fail_every: int = 0
+
+    def __post_init__(self) -> None:
+        if self.speed_sides < 3:
+            raise ValueError(f"speed_sides must be >= 3, got {self.speed_sides}")
+        if self.max_tail < 1:
+            raise ValueError(f"max_tail must be >= 1, got {self.max_tail}")
+        if self.fail_every < 0:
+            raise ValueError(f"fail_every must be >= 0, got {self.fail_every}")

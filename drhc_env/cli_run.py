@@ -1,0 +1,315 @@
+"""``drhc-bench run``: closed-loop episodes of one or several controllers (DESIGN §4).
+
+With one ``-c`` the command runs one episode and prints its metrics (a table, or with ``--json``
+exactly one JSON object: :meth:`EpisodeResult.summary`). With several ``-c`` ("compare form")
+every controller runs on the same scenario, seed, delays and faults, and the table puts the
+controllers side by side (``--json``: ``{"runs": [summary, ...]}``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from drhc_env import controller as registry
+from drhc_env.env import FleetParallelEnv
+from drhc_env.runner import EpisodeResult, rollout
+from drhc_env.scenarios import ScenarioConfig, load_scenario
+from drhc_env.scenarios.loader import parse_fault
+
+LOWER_IS_BETTER = frozenset(
+    {
+        "formation_error_mean",
+        "formation_error_max",
+        "cooperation_cost_mean",
+        "tracking_error_mean",
+        "control_effort",
+        "collisions",
+        "solve_ms_median",
+        "solve_ms_p95",
+        "solver_failures",
+    }
+)
+"""Metrics whose best value the compare table shows in bold."""
+ALLOCATOR_PENDING = "allocator support arrives with the bandwidth-allocation issue"
+Run = tuple[str, EpisodeResult, FleetParallelEnv]
+
+
+# -- arguments ---------------------------------------------------------------------------------
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: JSON if it parses (``3``, ``0.5``, ``true``, ``[1, 2]``), else text."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def parse_settings(
+    items: Sequence[str], controllers: Sequence[str]
+) -> dict[str, dict[str, Any]]:
+    """Turn ``--set`` items into the settings of each controller.
+
+    ``key=value`` goes to every controller; ``name.key=value`` only to controller ``name``.
+
+    Raises:
+        ValueError: for an item without ``=``, a key that is not an identifier, or a prefix
+            that names none of the requested controllers.
+    """
+    common: dict[str, Any] = {}
+    scoped: dict[str, dict[str, Any]] = {c: {} for c in controllers}
+    for item in items:
+        key, eq, value = item.partition("=")
+        owner, dot, name = key.strip().rpartition(".")
+        if not eq or not name.isidentifier():
+            raise ValueError(
+                f"--set {item!r}: expected KEY=VALUE or CONTROLLER.KEY=VALUE,"
+                " e.g. --set solver=ipopt"
+            )
+        if dot and owner not in scoped:
+            raise ValueError(
+                f"--set {item!r}: {owner!r} is not one of the controllers given with -c"
+                f" ({', '.join(controllers)})"
+            )
+        (scoped[owner] if dot else common)[name] = parse_value(value)
+    return {c: {**common, **scoped[c]} for c in controllers}
+
+
+def check_allocator(name: str | None) -> None:
+    """Validate ``--allocator``: it must be registered, and allocators are not wired in yet.
+
+    Raises:
+        ControllerError: for an unknown allocator (the message lists the registered ones), and
+            for a registered one until the bandwidth-allocation issue lands.
+    """
+    if name is None:
+        return
+    known = registry.registered(registry.ALLOCATOR_GROUP)
+    if name not in known:
+        names = ", ".join(sorted(known)) or "none"
+        raise registry.ControllerError(
+            f"unknown allocator {name!r}; registered allocators: {names}"
+            f" (plug-ins register under entry points {registry.ALLOCATOR_GROUP!r})"
+        )
+    raise registry.ControllerError(f"--allocator {name}: {ALLOCATOR_PENDING}")
+
+
+def check_controllers(settings: Mapping[str, Mapping[str, Any]]) -> None:
+    """Load every requested controller and build it with its settings, before any episode runs.
+
+    Raises:
+        ControllerError: for an unknown name (listing the registered ones), a plug-in that fails
+            to load, or settings the controller rejects.
+    """
+    known = registry.registered(registry.CONTROLLER_GROUP)
+    for name, values in settings.items():
+        if name not in known:
+            names = ", ".join(sorted(known)) or "none (install drhc-env with the 'mpc' extra)"
+            raise registry.ControllerError(
+                f"unknown controller {name!r}; registered controllers: {names}"
+            )
+        try:
+            cls = known[name].load()
+        except Exception as e:
+            raise registry.ControllerError(
+                f"controller {name!r} failed to load: {type(e).__name__}: {e}"
+            ) from None
+        try:
+            cls(**values)
+        except TypeError as e:  # a constructor without these keyword arguments
+            raise registry.ControllerError(f"{name}: bad settings {dict(values)}: {e}") from None
+
+
+def scenario_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """Scenario overrides of ``--delay``, ``--fault`` (parsed, replacing the scenario's faults)
+    and ``--duration``.
+
+    Raises:
+        ScenarioError: for a ``--fault`` that is not of the form ``V@T[:D]``.
+    """
+    out: dict[str, Any] = {}
+    if getattr(args, "delay", None) is not None:
+        out["delay"] = args.delay
+    if getattr(args, "fault", None):
+        out["faults"] = [parse_fault(f) for f in args.fault]
+    if getattr(args, "duration", None) is not None:
+        out["duration"] = args.duration
+    return out
+
+
+def _check_output(path: str | None, option: str, suffixes: Sequence[str]) -> Path | None:
+    """Fail before any episode runs if an output file cannot be written."""
+    if path is None:
+        return None
+    out = Path(path)
+    suffix = out.suffix.lower().lstrip(".")
+    if suffix not in suffixes:
+        raise ValueError(
+            f"{option} {path!r}: unsupported file type {out.suffix or '(none)'!r};"
+            f" use one of {', '.join('.' + s for s in suffixes)}"
+        )
+    if not out.parent.is_dir():
+        raise ValueError(f"{option} {path!r}: directory {str(out.parent)!r} does not exist")
+    return out
+
+
+# -- episodes ----------------------------------------------------------------------------------
+def run_episodes(
+    cfg: ScenarioConfig,
+    settings: Mapping[str, Mapping[str, Any]],
+    seed: int,
+    on_step: Callable[[str], Callable[[int, int], None] | None] | None = None,
+) -> list[Run]:
+    """Run one episode per controller, each in its own env built from ``cfg``, with ``seed``.
+
+    Args:
+        cfg: The scenario, overrides applied.
+        settings: Controller name → its settings, in run order.
+        seed: Episode seed (the same for every controller).
+        on_step: ``name -> progress(step, total)`` callback factory (or ``None``).
+
+    Returns:
+        ``(name, result, env)`` per controller; ``result.controller`` is the registry name.
+    """
+    runs: list[Run] = []
+    for name, values in settings.items():
+        env = FleetParallelEnv(cfg)
+        progress = on_step(name) if on_step is not None else None
+        result = rollout(env, name, seed, progress, **values)
+        result.controller = name
+        runs.append((name, result, env))
+    return runs
+
+
+def jsonable(value: Any) -> Any:
+    """``value`` with numpy types converted and non-finite floats as ``None`` (strict JSON)."""
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return jsonable(value.tolist())
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def _flat(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in summary.items():
+        if isinstance(value, Mapping):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+def _fmt(value: Any) -> str:
+    if value is None:
+        return "–"
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        return str(int(value))
+    if isinstance(value, (float, np.floating)):
+        v = float(value)
+        return "–" if math.isnan(v) else f"{v:.4g}"
+    return str(value)
+
+
+def metrics_table(runs: Sequence[Run]) -> Table:
+    """Metrics as rows, one column per controller; best values bold when comparing."""
+    first = runs[0][1]
+    steps = len(first.states) - 1
+    table = Table(title=f"{first.scenario}: seed {first.seed}, {steps} steps")
+    table.add_column("metric", no_wrap=True)
+    for name, _, _ in runs:
+        table.add_column(name, justify="right")
+    rows = [_flat(r.summary()) for _, r, _ in runs]
+    keys: list[str] = []
+    for row in rows:
+        keys += [k for k in row if k not in keys and k not in ("scenario", "controller")]
+    for key in keys:
+        values = [row.get(key) for row in rows]
+        cells = [_fmt(v) for v in values]
+        if len(runs) > 1 and key in LOWER_IS_BETTER:
+            nums = [float(v) for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
+            if nums and min(nums) != max(nums):
+                cells = [
+                    f"[bold]{c}[/]" if isinstance(v, (int, float)) and v == min(nums) else c
+                    for c, v in zip(cells, values, strict=True)
+                ]
+        table.add_row(key, *cells)
+    return table
+
+
+def cmd_run(args: argparse.Namespace, console: Console) -> int:
+    """``drhc-bench run SCENARIO -c CONTROLLER [-c CONTROLLER ...]``: closed-loop episode(s)."""
+    names: list[str] = list(args.controllers)
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise ValueError(f"controller(s) {twice} given more than once with -c")
+    check_allocator(args.allocator)
+    plot = _check_output(args.plot, "--plot", _figure_formats())
+    gif = _check_output(args.gif, "--gif", ["gif"])
+    cfg = load_scenario(args.scenario, **scenario_overrides(args))
+    settings = parse_settings(args.settings, names)
+    check_controllers(settings)
+
+    if args.json:
+        runs = run_episodes(cfg, settings, args.seed)
+    else:
+        err = Console(stderr=True)
+        columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                   TextColumn("steps"), TimeElapsedColumn())  # fmt: skip
+        with Progress(*columns, console=err, transient=True) as bar:
+
+            def on_step(name: str) -> Callable[[int, int], None]:
+                task = bar.add_task(name, total=cfg.timing.episode_steps)
+                return lambda k, total: bar.update(task, completed=k, total=total)
+
+            runs = run_episodes(cfg, settings, args.seed, on_step)
+
+    if args.json:
+        summaries = [jsonable(r.summary()) for _, r, _ in runs]
+        obj = summaries[0] if len(summaries) == 1 else {"runs": summaries}
+        print(json.dumps(obj, indent=2, allow_nan=False))
+    else:
+        console.print(metrics_table(runs))
+    _write_figures(runs, plot, gif, None if args.json else Console(stderr=True))
+    return 0
+
+
+def _figure_formats() -> list[str]:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    return sorted(FigureCanvasAgg.get_supported_filetypes())
+
+
+def _write_figures(
+    runs: Sequence[Run], plot: Path | None, gif: Path | None, err: Console | None
+) -> None:
+    if plot is None and gif is None:
+        return
+    from drhc_env import plotting
+
+    pairs = [(r, env) for _, r, env in runs]
+    labels = [name for name, _, _ in runs]
+    if plot is not None:
+        plotting.plot_episode(pairs, plot, labels)
+        if err is not None:
+            err.print(f"wrote {plot}")
+    if gif is not None:
+        frames = plotting.animate_episode(pairs, gif, labels)
+        if err is not None:
+            err.print(f"wrote {gif} ({frames} frames)")

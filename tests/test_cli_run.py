@@ -1,0 +1,373 @@
+"""``drhc-bench run``: JSON and table output, compare form, errors, --plot and --gif.
+
+The real controllers live in another package; these tests register test-only controllers by
+replacing ``drhc_env.controller.registered`` (what ``make_controller`` and the CLI look up).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+import drhc_env.controller as registry
+from drhc_env.cli import main
+from drhc_env.controller import ControllerError
+from drhc_env.spec import AgentSpec
+
+DESIGN_KEYS = {
+    "scenario", "controller", "seed", "steps", "dt", "formation_error_mean",
+    "formation_error_max", "cooperation_cost_mean", "tracking_error_mean", "control_effort",
+    "min_distance", "collisions", "diverged", "solve_ms_median", "solve_ms_p95",
+    "solver_failures", "message_age_mean",
+}  # fmt: skip
+BASE = ["run", "formation_lti_3", "--delay", "10", "--seed", "0", "--duration", "2"]
+
+
+class ZeroController:
+    """Test controller: u = gain (constant), plan = the current state held over the horizon."""
+
+    name = "zero"
+
+    def __init__(self, gain: float = 0.0, **unknown: Any) -> None:
+        if unknown:
+            raise ControllerError(f"zero: unknown setting(s) {sorted(unknown)}")
+        self.gain = float(gain)
+        self.solver_failures = 0
+
+    def reset(self, spec: AgentSpec, seed: int | None = None) -> None:
+        self.spec = spec
+        self.solver_failures = 0
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        spec = self.spec
+        x = np.asarray(obs["state"], dtype=float)
+        return {
+            "u": np.full(spec.model.m, self.gain),
+            "plan": np.tile(x, (spec.horizon_steps + 1, 1)),
+        }
+
+
+class PushController(ZeroController):
+    """Test controller: a constant push, so its metrics differ from ``ZeroController``'s."""
+
+    name = "push"
+
+    def __init__(self, gain: float = 1.0, **unknown: Any) -> None:
+        super().__init__(gain, **unknown)
+
+
+class _EntryPoint:
+    def __init__(self, name: str, obj: Any) -> None:
+        self.name, self._obj = name, obj
+
+    def load(self) -> Any:
+        return self._obj
+
+
+@pytest.fixture
+def fake_registry(monkeypatch: pytest.MonkeyPatch) -> dict[str, dict[str, _EntryPoint]]:
+    groups: dict[str, dict[str, _EntryPoint]] = {
+        registry.CONTROLLER_GROUP: {
+            "fake": _EntryPoint("fake", ZeroController),
+            "fake_push": _EntryPoint("fake_push", PushController),
+        },
+        registry.ALLOCATOR_GROUP: {},
+    }
+
+    def registered(group: str = registry.CONTROLLER_GROUP) -> dict[str, Any]:
+        return dict(groups.get(group, {}))
+
+    monkeypatch.setattr(registry, "registered", registered)
+    return groups
+
+
+def _run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_json_single_controller(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _run(capsys, *BASE, "-c", "fake", "--json")
+    assert code == 0
+    summary = json.loads(out)  # exactly one JSON document on stdout, nothing else
+    assert isinstance(summary, dict)
+    assert DESIGN_KEYS <= set(summary)
+    assert summary["steps"] == 20
+    assert summary["diverged"] is False
+    assert summary["scenario"] == "formation_lti_3"
+    assert summary["controller"] == "fake"
+    assert summary["seed"] == 0
+    assert summary["dt"] == pytest.approx(0.1)
+    assert summary["solver_failures"] == 0
+    # --delay 10: the plans the controllers hold are at least 10 steps old once they arrive.
+    assert summary["message_age_mean"] >= 10
+    assert summary["control_effort"] == 0.0
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_json_is_strict_even_with_non_finite_metrics(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from drhc_env.runner import EpisodeResult
+
+    original = EpisodeResult.summary
+
+    def summary(self: EpisodeResult) -> dict[str, Any]:
+        out = original(self)
+        out.update(min_distance=float("inf"), formation_error_max=np.float64("nan"),
+                   collisions=np.int64(0), diverged=np.bool_(False))  # fmt: skip
+        return out
+
+    monkeypatch.setattr(EpisodeResult, "summary", summary)
+    code, out, _ = _run(capsys, *BASE, "-c", "fake", "--json")
+    assert code == 0
+    data = json.loads(out, parse_constant=lambda c: pytest.fail(f"non-strict JSON: {c}"))
+    assert data["min_distance"] is None
+    assert data["formation_error_max"] is None
+    assert data["collisions"] == 0
+    assert data["diverged"] is False
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_compare_form_json(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _run(capsys, *BASE, "-c", "fake", "-c", "fake_push", "--json")
+    assert code == 0
+    data = json.loads(out)
+    assert set(data) == {"runs"}
+    runs = data["runs"]
+    assert [r["controller"] for r in runs] == ["fake", "fake_push"]
+    for r in runs:
+        assert DESIGN_KEYS <= set(r)
+        assert r["steps"] == 20
+        assert r["seed"] == 0
+    assert runs[0]["control_effort"] == 0.0
+    assert runs[1]["control_effort"] > 0.0
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_same_seed_same_result(capsys: pytest.CaptureFixture[str]) -> None:
+    runs = []
+    for _ in range(2):
+        _, out, _ = _run(capsys, *BASE, "-c", "fake_push", "--json")
+        s = json.loads(out)
+        for key in ("solve_ms_median", "solve_ms_p95"):  # wall clock
+            s.pop(key)
+        runs.append(s)
+    assert runs[0] == runs[1]
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_settings_reach_the_controller(capsys: pytest.CaptureFixture[str]) -> None:
+    _, out, _ = _run(capsys, *BASE, "-c", "fake", "--set", "gain=0.5", "--json")
+    assert json.loads(out)["control_effort"] > 0.0
+    _, out, _ = _run(capsys, *BASE, "-c", "fake", "-c", "fake_push",
+                     "--set", "fake_push.gain=0", "--json")  # fmt: skip
+    assert [r["control_effort"] for r in json.loads(out)["runs"]] == [0.0, 0.0]
+
+
+@pytest.mark.usefixtures("fake_registry")
+@pytest.mark.parametrize(
+    ("setting", "needle"),
+    [("bogus=1", "unknown setting"), ("novalue", "KEY=VALUE"), ("other.gain=1", "not one of")],
+)
+def test_bad_settings_exit_2(capsys: pytest.CaptureFixture[str], setting: str, needle: str) -> None:
+    code, out, err = _run(capsys, *BASE, "-c", "fake", "--set", setting, "--json")
+    assert code == 2
+    assert out == ""
+    assert needle in err
+
+
+def test_parse_value() -> None:
+    from drhc_env.cli_run import parse_settings, parse_value
+
+    assert parse_value("3") == 3
+    assert parse_value("0.5") == 0.5
+    assert parse_value("true") is True
+    assert parse_value("[1, 2]") == [1, 2]
+    assert parse_value("ipopt") == "ipopt"
+    assert parse_settings(["solver=ipopt", "b.n=2"], ["a", "b"]) == {
+        "a": {"solver": "ipopt"},
+        "b": {"solver": "ipopt", "n": 2},
+    }
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_unknown_controller_exits_2_and_lists_names(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = _run(capsys, *BASE, "-c", "fake", "-c", "nope", "--json")
+    assert code == 2
+    assert out == ""  # checked before any episode runs
+    assert "nope" in err
+    assert "fake" in err
+    assert "fake_push" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.usefixtures("fake_registry")
+@pytest.mark.parametrize("fault", ["2", "x@5", "2@soon", "2@5:long"])
+def test_bad_fault_exits_2(capsys: pytest.CaptureFixture[str], fault: str) -> None:
+    code, out, err = _run(capsys, *BASE, "-c", "fake", "--fault", fault, "--json")
+    assert code == 2
+    assert out == ""
+    assert "V@T[:D]" in err
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_fault_replaces_scenario_faults(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _run(capsys, "run", "tube_lti_6", "-c", "fake", "--duration", "1",
+                        "--fault", "3@0.5:4", "--json")  # fmt: skip
+    assert code == 0
+    assert json.loads(out)["steps"] > 0
+    code, out, _ = _run(capsys, "show", "tube_lti_6", "--fault", "3@0.5:4", "--json")
+    assert code == 0
+    faults = json.loads(out)["faults"]
+    assert [(f["vehicle"], f["start"], f["delay"]) for f in faults] == [(3, 0.5, 4)]
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_unknown_allocator_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = _run(capsys, *BASE, "-c", "fake", "--allocator", "equal")
+    assert code == 2
+    assert "unknown allocator 'equal'" in err
+    assert "registered allocators: none" in err
+
+
+def test_registered_allocator_not_supported_yet(
+    capsys: pytest.CaptureFixture[str], fake_registry: dict[str, dict[str, _EntryPoint]]
+) -> None:
+    fake_registry[registry.ALLOCATOR_GROUP]["equal"] = _EntryPoint("equal", object)
+    code, _, err = _run(capsys, *BASE, "-c", "fake", "--allocator", "equal")
+    assert code == 2
+    assert "bandwidth-allocation issue" in err
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_duplicate_controller_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
+    code, _, err = _run(capsys, *BASE, "-c", "fake", "-c", "fake")
+    assert code == 2
+    assert "more than once" in err
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_table_output(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _run(capsys, *BASE, "-c", "fake")
+    assert code == 0
+    for key in DESIGN_KEYS - {"scenario", "controller"}:
+        assert key in out
+    assert "formation_lti_3" in out
+    assert "fake" in out
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_compare_table(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = _run(capsys, *BASE, "-c", "fake", "-c", "fake_push")
+    assert code == 0
+    header = next(line for line in out.splitlines() if "metric" in line)
+    assert "fake" in header
+    assert "fake_push" in header
+    assert "formation_error_mean" in out
+    assert "control_effort" in out
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_plot_and_gif(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    png, gif = tmp_path / "run.png", tmp_path / "run.gif"
+    code, out, _ = _run(capsys, *BASE, "-c", "fake", "--json", "--plot", str(png),
+                        "--gif", str(gif))  # fmt: skip
+    assert code == 0
+    json.loads(out)  # figures do not disturb stdout
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    data = gif.read_bytes()
+    assert data[:6] in (b"GIF87a", b"GIF89a")
+    assert 0 < len(data) < 5_000_000
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_plot_and_gif_compare_form(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    png, gif = tmp_path / "cmp.png", tmp_path / "cmp.gif"
+    code, _, err = _run(capsys, "run", "hovercraft_6", "-c", "fake", "-c", "fake_push",
+                        "--duration", "2", "--fault", "2@1:5", "--plot", str(png),
+                        "--gif", str(gif))  # fmt: skip
+    assert code == 0
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert gif.read_bytes()[:3] == b"GIF"
+    assert gif.stat().st_size < 5_000_000
+    assert "wrote" in err
+
+
+@pytest.mark.usefixtures("fake_registry")
+@pytest.mark.parametrize(
+    ("option", "name", "needle"),
+    [("--plot", "missing/run.png", "does not exist"), ("--gif", "run.mp4", "unsupported")],
+)
+def test_bad_output_path_fails_before_running(
+    capsys: pytest.CaptureFixture[str], tmp_path: Path, option: str, name: str, needle: str
+) -> None:
+    code, out, err = _run(capsys, *BASE, "-c", "fake", "--json", option, str(tmp_path / name))
+    assert code == 2
+    assert out == ""
+    assert needle in err
+
+
+@pytest.mark.usefixtures("fake_registry")
+def test_diverged_episode_still_plots(tmp_path: Path) -> None:
+    """A huge push makes the formation error pass its bound; JSON and figures must cope."""
+    from drhc_env import plotting
+    from drhc_env.env import FleetParallelEnv
+    from drhc_env.runner import rollout
+
+    env = FleetParallelEnv("formation_lti_3", duration=5.0, safety__divergence_bound=1e-3)
+    result = rollout(env, lambda a: PushController(gain=10.0), seed=0)
+    assert result.metrics["diverged"]
+    assert len(result.states) < env.max_steps + 1
+    assert env.log is not None
+    last = len(result.states) - 1  # a state that blew up: nothing non-finite may reach a figure
+    result.states[last, 0] = env.log.states[last, 0] = np.inf
+    plotting.plot_episode([(result, env)], tmp_path / "d.png")
+    assert plotting.animate_episode([(result, env)], tmp_path / "d.gif", max_frames=5) <= 6
+
+
+def test_plotting_rejects_a_reset_env(tmp_path: Path) -> None:
+    from drhc_env import plotting
+    from drhc_env.env import FleetParallelEnv
+    from drhc_env.runner import rollout
+
+    env = FleetParallelEnv("formation_lti_3", duration=1.0)
+    result = rollout(env, lambda a: ZeroController(), seed=0)
+    env.reset(seed=1)
+    with pytest.raises(ValueError, match="before it is reset"):
+        plotting.plot_episode([(result, env)], tmp_path / "x.png")
+
+
+def test_subprocess_list_json() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "drhc_env", "list", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert {"scenarios", "controllers", "allocators"} <= set(data)
+    assert "formation_lti_3" in [s["name"] for s in data["scenarios"]]
+
+
+def test_run_help_documents_the_options(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    for option in ("--delay", "--fault", "--allocator", "--seed", "--duration", "--set",
+                   "--json", "--plot", "--gif", "REPLACE"):  # fmt: skip
+        assert option in out
