@@ -22,7 +22,7 @@ import numpy as np
 from controllers.cost import LeaderTerm, aligned_references, coupling_pattern
 from controllers.qp import CondensedQP, Solution
 from controllers.settings import DRHCSettings
-from controllers.terminal import lqr_gain, lyapunov_terminal_penalty
+from controllers.terminal import lyapunov_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.spec import AgentSpec
 
@@ -69,13 +69,18 @@ class DRHCController:
         try:
             p_lyap, k_gain, _ = lyapunov_terminal_penalty(a, b, spec.Q, spec.R, spec.S, neighbours)
         except (ValueError, np.linalg.LinAlgError):
-            p_lyap, k_gain = None, lqr_gain(a, b, spec.Q + 1e-9 * np.eye(model.n), spec.R)
+            # Not stabilizable at the origin (e.g. the hovercraft cannot push sideways at rest):
+            # no Lyapunov P; the scenario must give one, and the terminal law is u = 0.
+            p_lyap, k_gain = None, np.zeros((model.m, model.n))
         if st.terminal == "scenario" and spec.P is not None:
             self.P = spec.P
         elif p_lyap is not None:
             self.P = p_lyap
         else:
-            raise ControllerError(f"{self.name}: no terminal penalty P for model {model.name!r}")
+            raise ControllerError(
+                f"{self.name}: model {model.name!r} is not stabilizable at the origin, so the"
+                " Lyapunov terminal penalty does not exist; give costs.P in the scenario"
+            )
         self.K = k_gain
         self._stepper = model.make_stepper(spec.dt)
         self._zero_u = zero_u

@@ -20,6 +20,7 @@ from rich.text import Text
 
 import drhc_env
 from drhc_env.cli_run import cmd_run, scenario_overrides
+from drhc_env.controller import BENCHMARK_GROUP, registered
 from drhc_env.scenarios import ScenarioError, list_scenarios, load_scenario
 
 PLUGIN_GROUPS = {"controllers": "drhc_env.controllers", "allocators": "drhc_env.allocators"}
@@ -137,7 +138,33 @@ def cmd_show(args: argparse.Namespace, console: Console) -> int:
 
 
 def cmd_perf(args: argparse.Namespace, console: Console) -> int:
-    """``drhc-bench perf``: env throughput (6 vehicles and a growing lattice) against MPE2."""
+    """``drhc-bench perf``: env throughput against MPE2, then the plug-ins' solver benchmarks."""
+    status = None if args.json else console.status("measuring…")
+    if status:
+        status.start()
+    say = None if status is None else (lambda s: status.update(f"measuring {s}"))
+    out: dict[str, Any] = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count()}}
+    try:
+        if args.only in ("all", "env"):
+            out["env_throughput"] = _throughput(args, say)
+        if args.only in ("all", "solvers"):
+            for name, ep in sorted(registered(BENCHMARK_GROUP).items()):
+                out[name] = ep.load()(quick=args.quick, progress=say)
+    finally:
+        if status:
+            status.stop()
+    if args.json:
+        print(json.dumps(_jsonable(out), indent=2, allow_nan=False))
+        return 0
+    if "env_throughput" in out:
+        _print_throughput(out["env_throughput"], console)
+    for name, section in out.items():
+        if name not in ("machine", "env_throughput"):
+            _print_section(name, section, console)
+    return 0
+
+
+def _throughput(args: argparse.Namespace, say: Any) -> dict[str, Any]:
     from drhc_env.bench.throughput import throughput_benchmark
 
     sizes = [int(s) for s in args.sizes.split(",") if s]
@@ -150,26 +177,12 @@ def cmd_perf(args: argparse.Namespace, console: Console) -> int:
         factories[f"lattice_lti[{n}]"] = lambda n=n: drhc_env.parallel_env(
             "lattice_lti", vehicles=n
         )
-    quiet = args.json
-    status = None if quiet else console.status("measuring…")
-    if status:
-        status.start()
-    try:
-        res = throughput_benchmark(
-            factories,
-            seconds=args.seconds,
-            repeats=args.repeats,
-            progress=None if status is None else (lambda s: status.update(f"measuring {s}")),
-        )
-    finally:
-        if status:
-            status.stop()
+    res = throughput_benchmark(factories, seconds=args.seconds, repeats=args.repeats, progress=say)
     mpe = res["mpe2_simple_spread_6"]
     ratios = {k: (v / mpe if mpe else None) for k, v in res["env"].items()}
     six = ratios["crossing_6"]
-    out = {
-        "benchmark": "env_throughput",
-        "unit": "agent-steps/s (median of repeats)",
+    return {
+        "unit": "agent-steps/s (median of interleaved repeats)",
         "seconds_per_measurement": args.seconds,
         "repeats": args.repeats,
         "env_agent_steps_per_s": res["env"],
@@ -179,20 +192,21 @@ def cmd_perf(args: argparse.Namespace, console: Console) -> int:
         "target_met": None if six is None else six >= PERF_TARGET_RATIO,
         "per_agent_step_us": {k: 1e6 / v for k, v in res["env"].items()},
         "samples": res["samples"],
-        "machine": {"python": platform.python_version(), "cpus": os.cpu_count()},
     }
-    if args.json:
-        print(json.dumps(out, indent=2))
-        return 0
+
+
+def _print_throughput(res: dict[str, Any], console: Console) -> None:
+    mpe = res["mpe2_simple_spread_6_agent_steps_per_s"]
     t = Table(title="Raw env.step throughput (random actions), medians")
     for col in ("environment", "agent-steps/s", "µs per agent-step", "× MPE2"):
         t.add_column(col, justify="right" if col != "environment" else "left")
-    for k, v in res["env"].items():
-        r = ratios[k]
+    for k, v in res["env_agent_steps_per_s"].items():
+        r = res["ratio_vs_mpe2"][k]
         t.add_row(k, f"{v:,.0f}", f"{1e6 / v:.1f}", "–" if r is None else f"{r:.1f}")
     if mpe:
         t.add_row("mpe2 simple_spread (6)", f"{mpe:,.0f}", f"{1e6 / mpe:.1f}", "1.0")
     console.print(t)
+    six = res["ratio_vs_mpe2"]["crossing_6"]
     if six is None:
         console.print("mpe2 is not installed (pip install mpe2): no reference ratio.")
     else:
@@ -200,7 +214,37 @@ def cmd_perf(args: argparse.Namespace, console: Console) -> int:
         console.print(
             f"crossing_6 vs MPE2: {six:.1f}× (target ≥ {PERF_TARGET_RATIO:g}×: {verdict})"
         )
-    return 0
+
+
+def _print_section(name: str, section: Any, console: Console) -> None:
+    """A plug-in benchmark's nested results as a two-column table."""
+    t = Table(title=name)
+    t.add_column("measurement")
+    t.add_column("value", justify="right")
+
+    def walk(prefix: str, node: Any) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), v)
+        elif isinstance(node, float):
+            t.add_row(prefix, f"{node:.4g}")
+        else:
+            t.add_row(prefix, str(node))
+
+    walk("", section)
+    console.print(t)
+
+
+def _jsonable(node: Any) -> Any:
+    if isinstance(node, dict):
+        return {str(k): _jsonable(v) for k, v in node.items()}
+    if isinstance(node, (list, tuple)):
+        return [_jsonable(v) for v in node]
+    if isinstance(node, float) and not math.isfinite(node):
+        return None
+    if hasattr(node, "item"):
+        return _jsonable(node.item())
+    return node
 
 
 def _add_scenario_overrides(p: argparse.ArgumentParser) -> None:
@@ -260,7 +304,7 @@ def _add_run_parser(sub: Any) -> None:
     rn.add_argument(
         "--json",
         action="store_true",
-        help="print exactly one JSON object: the episode summary, or {\"runs\": [...]} with"
+        help='print exactly one JSON object: the episode summary, or {"runs": [...]} with'
         " several -c",
     )
     rn.add_argument(
@@ -292,13 +336,19 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--seconds", type=float, default=1.5, help="wall time per measurement")
     pf.add_argument("--repeats", type=int, default=3, help="measurements per env (median)")
     pf.add_argument("--sizes", default="6,12,24,48", help="lattice fleet sizes to measure")
+    pf.add_argument(
+        "--only", choices=["all", "env", "solvers"], default="all", help="which part to run"
+    )
+    pf.add_argument("--quick", action="store_true", help="short solver episodes (smoke test)")
     pf.set_defaults(func=cmd_perf)
     return p
 
 
 def _error(e: BaseException) -> None:
     """Print ``error: <message>`` on stderr (the message verbatim: no markup, no highlighting)."""
-    Console(stderr=True).print(Text.assemble(("error: ", "bold red"), str(e)), highlight=False)
+    Console(stderr=True).print(
+        Text.assemble(("error: ", "bold red"), str(e)), highlight=False, soft_wrap=True
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

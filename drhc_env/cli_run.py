@@ -53,9 +53,7 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def parse_settings(
-    items: Sequence[str], controllers: Sequence[str]
-) -> dict[str, dict[str, Any]]:
+def parse_settings(items: Sequence[str], controllers: Sequence[str]) -> dict[str, dict[str, Any]]:
     """Turn ``--set`` items into the settings of each controller.
 
     ``key=value`` goes to every controller; ``name.key=value`` only to controller ``name``.
@@ -129,8 +127,9 @@ def check_controllers(settings: Mapping[str, Mapping[str, Any]]) -> None:
 
 
 def scenario_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """Scenario overrides of ``--delay``, ``--fault`` (parsed, replacing the scenario's faults)
-    and ``--duration``.
+    """Scenario overrides of ``--delay``, ``--fault`` and ``--duration``.
+
+    ``--fault`` items are parsed here; given at least once, they replace the scenario's faults.
 
     Raises:
         ScenarioError: for a ``--fault`` that is not of the form ``V@T[:D]``.

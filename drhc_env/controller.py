@@ -20,6 +20,8 @@ from drhc_env.spec import AgentSpec
 
 CONTROLLER_GROUP = "drhc_env.controllers"
 ALLOCATOR_GROUP = "drhc_env.allocators"
+BENCHMARK_GROUP = "drhc_env.benchmarks"
+"""Plug-in benchmarks run by ``drhc-bench perf``: callables ``(quick, progress) -> dict``."""
 
 
 @runtime_checkable
@@ -123,7 +125,13 @@ def make_controller(name: str, spec: AgentSpec, seed: int | None = None, **setti
     if name not in eps:
         known = ", ".join(sorted(eps)) or "none (install drhc-env with the 'mpc' extra)"
         raise ControllerError(f"unknown controller {name!r}; registered controllers: {known}")
-    cls = eps[name].load()
-    controller = cls(**settings)
+    try:
+        cls = eps[name].load()
+    except Exception as e:
+        raise ControllerError(f"controller {name!r} failed to load: {type(e).__name__}: {e}") from e
+    try:
+        controller = cls(**settings)
+    except TypeError as e:
+        raise ControllerError(f"{name}: bad settings: {e}") from None
     controller.reset(spec, seed)
     return controller

@@ -129,7 +129,9 @@ def _square_limits(points: np.ndarray, pad: float) -> tuple[float, float, float,
 
 
 # -- static figure -----------------------------------------------------------------------------
-def _draw_trajectories(ax: Axes, result: EpisodeResult, env: FleetParallelEnv, title: str) -> None:
+def _draw_trajectories(
+    ax: Axes, result: EpisodeResult, env: FleetParallelEnv, title: str, legend: bool = True
+) -> None:
     """(a) Paths in the plane: solid per vehicle, its target's path dashed, start/end markers."""
     p, tp = positions(result, env), target_positions(result, env)
     nv = p.shape[1]
@@ -148,6 +150,8 @@ def _draw_trajectories(ax: Axes, result: EpisodeResult, env: FleetParallelEnv, t
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_title(title + (" (diverged)" if result.metrics.get("diverged") else ""), fontsize=10)
+    if not legend:
+        return
     handles, _ = ax.get_legend_handles_labels()
     if nv > 8:  # one entry per vehicle would hide the drawing
         handles = []
@@ -158,6 +162,20 @@ def _draw_trajectories(ax: Axes, result: EpisodeResult, env: FleetParallelEnv, t
         Line2D([], [], color=EDGE_COLOUR, linewidth=0.8, label="graph edges (end)"),
     ]
     ax.legend(handles=handles, fontsize=7, loc="best", framealpha=0.8)
+
+
+def _draw_faults(ax: Axes, env: FleetParallelEnv) -> None:
+    """A dotted vertical line where each device fault starts, labelled with its vehicle."""
+    seen: set[float] = set()
+    for f in env.config.faults:
+        start = float(f.start)
+        if not math.isfinite(start) or start > env.max_steps * env.dt:
+            continue
+        ax.axvline(start, color=FAULTY_COLOUR, linestyle=":", linewidth=0.9, alpha=0.7)
+        ax.annotate(f"fault {f.vehicle + 1}", xy=(start, 1.0), xycoords=("data", "axes fraction"),
+                    xytext=(2, -10 - 9 * (start in seen)), textcoords="offset points",
+                    fontsize=7, color=FAULTY_COLOUR)  # fmt: skip
+        seen.add(start)
 
 
 def _draw_formation_error(
@@ -235,11 +253,13 @@ def episode_figure(runs: Sequence[Run], labels: Sequence[str] | None = None) -> 
         traj = [fig.add_subplot(gs[0, 2 * i : 2 * i + 2]) for i in range(n)]
         fe_ax, dist_ax = fig.add_subplot(gs[1, :n]), fig.add_subplot(gs[1, n:])
     FigureCanvasAgg(fig)
-    for ax, (result, env), name in zip(traj, runs, names, strict=True):
-        _draw_trajectories(ax, result, env, f"trajectories: {name}")
+    for i, (ax, (result, env), name) in enumerate(zip(traj, runs, names, strict=True)):
+        _draw_trajectories(ax, result, env, f"trajectories: {name}", legend=i == 0)
+    first, env0 = runs[0]
+    for ax in (fe_ax, dist_ax):  # the runs share the scenario: its faults are the same
+        _draw_faults(ax, env0)
     _draw_formation_error(fe_ax, runs, names, colours)
     _draw_distances(dist_ax, runs, names, colours)
-    first, env0 = runs[0]
     steps = len(first.states) - 1
     fig.suptitle(
         f"{first.scenario}: seed {first.seed}, {steps} steps of δ = {env0.dt:g} s", fontsize=12
@@ -306,8 +326,8 @@ class _Panel:
         t = k * self.env.dt
         status = self.env.network.faults.status(t)
         faulty = np.asarray(status.tx_faulty, bool) | np.asarray(status.rx_faulty, bool)
-        self.vehicles.set_edgecolors([FAULTY_COLOUR if f else "k" for f in faulty])
-        self.vehicles.set_linewidths([2.0 if f else 0.6 for f in faulty])
+        self.vehicles.set_edgecolor([FAULTY_COLOUR if f else "k" for f in faulty])
+        self.vehicles.set_linewidth([2.0 if f else 0.6 for f in faulty])
         note = ""
         if faulty.any():
             note = "  faulty: " + ", ".join(str(i + 1) for i in np.flatnonzero(faulty))

@@ -85,8 +85,8 @@ def make_policies(
         missing = [a for a in env.possible_agents if a not in out]
         if missing:
             raise ValueError(f"policies missing for agent(s) {missing}")
-        for i, a in enumerate(env.possible_agents):
-            out[a].reset(env.agent_spec(a), seed + i)
+    for i, a in enumerate(env.possible_agents):
+        out[a].reset(env.agent_spec(a), seed + i)
     return out
 
 
@@ -135,7 +135,11 @@ def rollout(
     for c in ctrls.values():
         for key, value in getattr(c, "counters", dict)().items():
             extra[key] = extra.get(key, 0.0) + value
-    names = {getattr(c, "name", type(c).__name__) for c in ctrls.values()}
+    names = (
+        {policies}
+        if isinstance(policies, str)
+        else {getattr(c, "name", type(c).__name__) for c in ctrls.values()}
+    )
     return EpisodeResult(
         scenario=env.config.name,
         controller=names.pop() if len(names) == 1 else "mixed",

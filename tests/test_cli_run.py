@@ -101,7 +101,7 @@ def test_json_single_controller(capsys: pytest.CaptureFixture[str]) -> None:
     assert code == 0
     summary = json.loads(out)  # exactly one JSON document on stdout, nothing else
     assert isinstance(summary, dict)
-    assert DESIGN_KEYS <= set(summary)
+    assert set(summary) >= DESIGN_KEYS
     assert summary["steps"] == 20
     assert summary["diverged"] is False
     assert summary["scenario"] == "formation_lti_3"
@@ -147,7 +147,7 @@ def test_compare_form_json(capsys: pytest.CaptureFixture[str]) -> None:
     runs = data["runs"]
     assert [r["controller"] for r in runs] == ["fake", "fake_push"]
     for r in runs:
-        assert DESIGN_KEYS <= set(r)
+        assert set(r) >= DESIGN_KEYS
         assert r["steps"] == 20
         assert r["seed"] == 0
     assert runs[0]["control_effort"] == 0.0
@@ -326,7 +326,7 @@ def test_diverged_episode_still_plots(tmp_path: Path) -> None:
     from drhc_env.runner import rollout
 
     env = FleetParallelEnv("formation_lti_3", duration=5.0, safety__divergence_bound=1e-3)
-    result = rollout(env, lambda a: PushController(gain=10.0), seed=0)
+    result = rollout(env, {a: PushController(gain=10.0) for a in env.possible_agents}, seed=0)
     assert result.metrics["diverged"]
     assert len(result.states) < env.max_steps + 1
     assert env.log is not None
@@ -342,7 +342,7 @@ def test_plotting_rejects_a_reset_env(tmp_path: Path) -> None:
     from drhc_env.runner import rollout
 
     env = FleetParallelEnv("formation_lti_3", duration=1.0)
-    result = rollout(env, lambda a: ZeroController(), seed=0)
+    result = rollout(env, {a: ZeroController() for a in env.possible_agents}, seed=0)
     env.reset(seed=1)
     with pytest.raises(ValueError, match="before it is reset"):
         plotting.plot_episode([(result, env)], tmp_path / "x.png")

@@ -112,7 +112,7 @@ def test_antipodal_targets_of_crossing_scenario() -> None:
     np.testing.assert_allclose(x[1][:, list(model.position_index)], -start, atol=1e-12)
 
 
-@pytest.mark.parametrize("name", ["formation_lti_3", "hovercraft_6", "tube_lti_6"])
+@pytest.mark.parametrize("name", ["formation_lti_6", "hovercraft_6", "tube_lti_6"])
 def test_target_states_add_formation_slots(name: str) -> None:
     cfg = load_scenario(name)
     model = cfg.make_model()

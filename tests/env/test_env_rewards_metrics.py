@@ -319,7 +319,7 @@ def test_message_age_fixed_delay_is_exact() -> None:
 
 
 def test_cooperation_cost_zero_for_formation_plans() -> None:
-    env = FleetParallelEnv("formation_lti_3")
+    env = FleetParallelEnv("formation_lti_3", targets__in_formation=True)  # slot targets
     env.reset(seed=0)
     h = env.horizon_steps + 1
     for _ in range(10):

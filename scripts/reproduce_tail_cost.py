@@ -1,0 +1,120 @@
+"""Thesis Figs. 4.5–4.6 and 4.9: formation error versus communication delay, with and without
+the tail estimate.
+
+For every delay d (steps, on every link, for the whole episode) it runs ``delayed_drhc``
+(Alg. 4.1, tail estimated with extra decision variables) and ``zero_input_tail`` (the tail
+propagated with u = 0, the thesis's "without tail cost"), and records the average and maximum
+formation error Σ_i E^i(t) (eq. 4.9) over the episode.
+
+    python scripts/reproduce_tail_cost.py formation_lti_3 --delays 1,5,10,15,20,25,30,35,40
+    python scripts/reproduce_tail_cost.py hovercraft_6 --delays 1,3,5,7,9,11,13
+
+Writes ``results/<scenario>_tail_cost.csv`` and ``.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+import drhc_env
+
+CONTROLLERS = ("delayed_drhc", "zero_input_tail")
+
+
+def sweep(scenario: str, delays: list[int], seeds: list[int], duration: float | None) -> list[dict]:
+    rows = []
+    for d in delays:
+        for controller in CONTROLLERS:
+            for seed in seeds:
+                overrides = {"delay": d, "max_delay_steps": max(64, d + 1)}
+                if duration is not None:
+                    overrides["duration"] = duration
+                env = drhc_env.parallel_env(scenario, **overrides)
+                t0 = time.perf_counter()
+                s = drhc_env.rollout(env, controller, seed=seed).summary()
+                rows.append(
+                    {
+                        "scenario": scenario,
+                        "controller": controller,
+                        "delay": d,
+                        "seed": seed,
+                        "formation_error_mean": s["formation_error_mean"],
+                        "formation_error_max": s["formation_error_max"],
+                        "min_distance": s["min_distance"],
+                        "diverged": s["diverged"],
+                        "solver_failures": s["solver_failures"],
+                        "solve_ms_median": s["solve_ms_median"],
+                        "wall_s": time.perf_counter() - t0,
+                    }
+                )
+                r = rows[-1]
+                print(
+                    f"d={d:3d} {controller:16s} seed={seed} mean={r['formation_error_mean']:.4g}"
+                    f" max={r['formation_error_max']:.4g} diverged={r['diverged']}"
+                    f" failures={r['solver_failures']} ({r['wall_s']:.1f} s)",
+                    flush=True,
+                )
+    return rows
+
+
+def plot(rows: list[dict], path: Path, scenario: str) -> None:
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 4))
+    FigureCanvasAgg(fig)
+    for ax, key, title in zip(
+        fig.subplots(1, 2),
+        ("formation_error_mean", "formation_error_max"),
+        ("average formation error", "maximum formation error"),
+        strict=True,
+    ):
+        for controller, style in zip(CONTROLLERS, ("o-", "s--"), strict=True):
+            sel = [r for r in rows if r["controller"] == controller]
+            delays = sorted({r["delay"] for r in sel})
+            vals = [np.mean([r[key] for r in sel if r["delay"] == d]) for d in delays]
+            div = [any(r["diverged"] for r in sel if r["delay"] == d) for d in delays]
+            ax.plot(delays, vals, style, label=controller)
+            ax.plot([d for d, x in zip(delays, div, strict=True) if x],
+                    [v for v, x in zip(vals, div, strict=True) if x], "rx", ms=10)  # fmt: skip
+        ax.set_xlabel("communication delay d [steps]")
+        ax.set_ylabel("Σ_i E^i (eq. 4.9)")
+        ax.set_yscale("log")
+        ax.set_title(f"{scenario}: {title}")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("scenario", nargs="?", default="formation_lti_3")
+    p.add_argument("--delays", default="1,5,10,15,20,25,30,35,40")
+    p.add_argument("--seeds", default="0")
+    p.add_argument("--duration", type=float, default=None, help="episode length, s")
+    p.add_argument("--out", default="results")
+    args = p.parse_args()
+    delays = [int(d) for d in args.delays.split(",")]
+    seeds = [int(s) for s in args.seeds.split(",")]
+    rows = sweep(args.scenario, delays, seeds, args.duration)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / f"{args.scenario}_tail_cost.csv"
+    with csv_path.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    plot(rows, out / f"{args.scenario}_tail_cost.png", args.scenario)
+    print(f"wrote {csv_path} and {csv_path.with_suffix('.png')}")
+
+
+if __name__ == "__main__":
+    main()
