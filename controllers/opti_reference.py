@@ -46,7 +46,8 @@ class OptiReference:
         self.off = [opti.parameter(n) for _ in range(rows)]
         self.lxc = [opti.parameter(n) for _ in range(rows)]
         self.y0 = [opti.parameter(n) for _ in range(rows)]
-        tails_x, tails_u = [], []
+        tails_x: list[Any] = []
+        tails_u: list[Any] = []
         opti.subject_to(x[:, 0] == self.x0)
         for h in range(nh):
             opti.subject_to(x[:, h + 1] == ad @ x[:, h] + bd @ u[:, h])
