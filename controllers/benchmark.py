@@ -37,8 +37,8 @@ def _solve_latency(scenario: str, delay: int, duration: float | None) -> dict[st
     t0 = time.perf_counter()
     res = drhc_env.rollout(env, "delayed_drhc", seed=0)
     wall = time.perf_counter() - t0
-    # The first solve of each pattern builds its problem: report it apart from the rest.
-    steady = res.solve_ms[1:]
+    # The first solves build the problems (no leader yet, then with leaders): report them apart.
+    steady = res.solve_ms[2:]
     return {
         **_stats(steady),
         "first_step_ms": float(np.nanmax(res.solve_ms[0])),
@@ -89,6 +89,7 @@ def _opti_anchor(delay: int, steps: int) -> dict[str, Any]:
         "qp_median_ms": qp_med,
         "opti_ipopt_median_ms": ipopt_med,
         "speedup": ipopt_med / qp_med,
+        # Non-zero only where the speed bound binds: the QP uses an inscribed polygon.
         "max_input_difference": max(gaps) if gaps else None,
         "n": len(qp_ms),
     }
@@ -99,9 +100,13 @@ def _lattice(sizes: list[int], duration: float) -> dict[str, Any]:
     for n in sizes:
         env = drhc_env.parallel_env("lattice_lti", vehicles=n, duration=duration)
         res = drhc_env.rollout(env, "delayed_drhc", seed=0)
-        out[str(n)] = {**_stats(res.solve_ms[1:].ravel()), "max_leaders": env.graph.max_leaders}
+        out[str(n)] = {**_stats(res.solve_ms[2:].ravel()), "max_leaders": env.graph.max_leaders}
     meds = [v["median_ms"] for v in out.values()]
     out["flatness"] = max(meds) / min(meds)
+    # Per-vehicle work depends on a vehicle's neighbours (2 in the 3-triangle, up to 6 inside a
+    # larger lattice), not on the fleet size: flatness among fleets with the same maximum degree.
+    same = [v["median_ms"] for v in out.values() if isinstance(v, dict) and v["max_leaders"] == 6]
+    out["flatness_same_degree"] = max(same) / min(same) if len(same) > 1 else None
     return out
 
 

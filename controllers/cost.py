@@ -140,3 +140,27 @@ def cost_blocks(spec: AgentSpec, p: np.ndarray, pattern: tuple[LeaderTerm, ...])
             blocks.append(CostBlock("tail_x", term.tail, row, p))
             blocks += [CostBlock("tail_u", k, row, r) for k in range(term.tail)]
     return blocks
+
+
+def stack_theta(
+    x0: np.ndarray,
+    xc: np.ndarray,
+    refs: np.ndarray,
+    offsets: np.ndarray,
+    leader_xc: np.ndarray,
+    y0: np.ndarray,
+) -> np.ndarray:
+    """The parameter vector θ every back-end takes (unused reference samples, NaN, become 0).
+
+    Args:
+        x0: Own state (n,).
+        xc: Own target x^{c,i} (n,).
+        refs: Leaders' aligned plans (rows, N + 1, n), NaN where a tail stands in.
+        offsets: r^{ij} per leader term (rows, n).
+        leader_xc: Leaders' targets x^{c,j} (rows, n), for the tail cost (4.3c).
+        y0: Last sample of each leader's plan (rows, n): the tails' start (4.5c).
+    """
+    return np.concatenate(
+        [x0, xc, np.nan_to_num(refs, nan=0.0).ravel(), offsets.ravel(), leader_xc.ravel(),
+         y0.ravel()]
+    )  # fmt: skip

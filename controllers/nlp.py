@@ -1,29 +1,37 @@
 """The DRHC problem of a nonlinear vehicle as a multiple-shooting NLP (eqs. 2.32 / 4.3–4.5).
 
 The same problem as :class:`~controllers.qp.CondensedQP`, for models such as the hovercraft of
-eq. 4.12, with the same interface (``theta``, ``solve``) and the same cost (the
-:class:`~controllers.cost.CostBlock` list of :func:`~controllers.cost.cost_blocks`).
+eq. 4.12, with the same interface (``theta``, ``solve``) and the same cost: the
+:class:`~controllers.cost.CostBlock` list of :func:`~controllers.cost.cost_blocks`.
 
-Decision variables (eq. 4.4), interleaved in time so the KKT matrix is banded:
+Decision variables (eq. 4.4), interleaved in time so that the KKT matrix is banded:
 
-* own inputs U = (u_0 … u_{N−1}) and states X = (x_1 … x_N); x_0 is the measured state, taken from
+* own inputs U = (u_0 … u_{N−1}) and states X = (x_1 … x_N); x_0 is the measured state, read from
   θ (eq. 2.34a: the plan starts at the current state);
-* for each leader term whose tail is estimated (``tail > 0``): the tail inputs V = (v_0 … v_{d−1})
-  and states Y = (y_1 … y_d); y_0 is the last sample of the leader's delayed plan, taken from θ
-  (eq. 4.5c).
+* for each leader term whose tail is estimated (``tail = d > 0``): the tail inputs
+  V = (v_0 … v_{d−1}) and states Y = (y_1 … y_d); y_0 is the last sample of the leader's delayed
+  plan, read from θ (eq. 4.5c).
 
-Constraints: the dynamics x_{h+1} = F_δ(x_h, u_h) and y_{s+1} = F_δ(y_s, v_s) (eqs. 2.34b,
-4.5b, 4.5d), where F_δ is the simulator's own discretization — 4 RK4 substeps of ``f_casadi`` per
-δ (:meth:`~drhc_env.models.VehicleModel.make_stepper`) — so a plan is exactly what the env will do
-with those inputs; the input box U^i on U and V (eq. 2.34c); the planar speed bound
-‖v‖ ≤ v_max on every predicted sample, only when the model has a finite one.
+Constraints: the dynamics x_{h+1} = F_δ(x_h, u_h) and y_{s+1} = F_δ(y_s, v_s) (eqs. 2.34b, 4.5b,
+4.5d), where F_δ is the simulator's own discretization — 4 RK4 substeps of ``f_casadi`` per δ
+(:meth:`~drhc_env.models.VehicleModel.make_stepper`) — so a plan is exactly what the env does with
+those inputs; the input box U^i on U and V (eq. 2.34c, Assumption 2.2: the leaders share U); the
+planar speed bound ‖v‖ ≤ v_max at every predicted sample, only when the model has a finite one.
 
-Every residual of the cost is linear in the decision variables, so the cost is a convex quadratic
-with a constant Hessian; the nonlinearity sits only in the dynamics constraints.
+Every residual of the cost is linear in the decision variables (own_x: x_h − x^c; own_u: u_h;
+couple_ref: x_h − x̂^j_h − r^{ij}; couple_tail: x_h − y_s − r^{ij}; tail_x: y_s − x^{c,j};
+tail_u: v_s), so the cost is a convex quadratic; the nonlinearity sits in the dynamics only.
 
-The solver (CasADi ``nlpsol``: ``sqpmethod`` with the ``qrqp`` active-set QP, or IPOPT) is built
-once per coupling pattern and warm-started from the previous solution shifted by one step
-(primal and dual). A failed solve never raises: it returns ``Solution(success=False)`` and
+Solvers (CasADi ``nlpsol``, built once per coupling pattern, warm-started from the previous
+solution shifted by one step, primal and dual):
+
+* ``"sqpmethod"`` (default): SQP with the exact Hessian of the Lagrangian and the ``qrqp``
+  active-set QP solver; converges quadratically, in 3–4 iterations per step when warm. The exact
+  Hessian is indefinite (the dynamics' curvature), which on hard steps (delays of 10+ steps,
+  faults) can make the SQP wander; such a step is retried with IPOPT (:data:`SQP_RESCUE`).
+* ``"ipopt"``: interior point with inertia correction (robust, about 1.8× slower here).
+
+A failed solve never raises: it returns ``Solution(success=False)`` and
 :class:`~controllers.drhc.DRHCController` applies the shifted fallback (eq. 6.8a).
 """
 
@@ -34,14 +42,14 @@ from typing import Any
 
 import numpy as np
 
-from controllers.cost import CostBlock, LeaderTerm, cost_blocks
+from controllers.cost import CostBlock, LeaderTerm, cost_blocks, stack_theta
 from controllers.qp import Solution
 from drhc_env.models import VehicleModel
 from drhc_env.models.integrate import rk4_step
 from drhc_env.spec import AgentSpec
 
 RK4_SUBSTEPS = 4
-"""RK4 substeps per δ; the simulator's :class:`~drhc_env.models.base.Stepper` default."""
+"""RK4 substeps per δ: the default of the simulator's :class:`~drhc_env.models.base.Stepper`."""
 
 SQP_OPTIONS: dict[str, Any] = {
     "qpsol": "qrqp",
@@ -50,9 +58,9 @@ SQP_OPTIONS: dict[str, Any] = {
         "print_iter": False,
         "print_header": False,
         "print_info": False,
+        "max_iter": 100,  # a QP model that needs more is a hard step: fail fast, rescue
     },
-    "hessian_approximation": "exact",
-    "convexify_strategy": "regularize",
+    "hessian_approximation": "exact",  # no convexification: it costs quadratic convergence
     "max_iter": 20,
     "tol_pr": 1e-6,
     "tol_du": 1e-6,
@@ -62,7 +70,7 @@ SQP_OPTIONS: dict[str, Any] = {
     "print_status": False,
     "error_on_fail": False,
 }
-"""``sqpmethod`` options (silent; a failure is reported through ``stats()``, never raised)."""
+"""``sqpmethod`` options: silent; a failure is reported through ``stats()``, never raised."""
 
 IPOPT_OPTIONS: dict[str, Any] = {
     "ipopt.print_level": 0,
@@ -74,14 +82,17 @@ IPOPT_OPTIONS: dict[str, Any] = {
     "print_time": False,
     "error_on_fail": False,
 }
-"""IPOPT options (silent, warm-started)."""
+"""IPOPT options: silent, warm-started from the shifted solution."""
+
+SQP_RESCUE = True
+"""With ``nlp_solver="sqpmethod"``, retry a failed SQP step with IPOPT before reporting failure."""
 
 
 def discrete_dynamics(model: VehicleModel, dt: float, substeps: int = RK4_SUBSTEPS) -> Any:
     """F_δ as a CasADi ``Function`` (x, u) ↦ x⁺: ``substeps`` RK4 steps of ``model.f_casadi``.
 
     Args:
-        model: The vehicle model (eq. 2.1 / 4.12).
+        model: The vehicle model (eq. 2.1, e.g. the hovercraft of eq. 4.12).
         dt: Sampling time δ in s.
         substeps: RK4 substeps per δ (the simulator uses 4).
     """
@@ -97,10 +108,7 @@ def discrete_dynamics(model: VehicleModel, dt: float, substeps: int = RK4_SUBSTE
 
 
 def planar_velocity_casadi(model: VehicleModel, x: Any) -> Any:
-    """The inertial planar velocity of state ``x`` (symbolic): the position rows of f(x, 0).
-
-    Checked against :meth:`~drhc_env.models.VehicleModel.planar_velocity` by the caller.
-    """
+    """The inertial planar velocity (m/s) of the symbolic state ``x``: position rows of f(x, 0)."""
     import casadi as ca
 
     f = model.f_casadi(x, ca.DM.zeros(model.m))
@@ -108,26 +116,26 @@ def planar_velocity_casadi(model: VehicleModel, x: Any) -> Any:
     return ca.vertcat(f[i], f[j])
 
 
-def check_planar_velocity(model: VehicleModel, rng_seed: int = 0) -> None:
-    """Raise ``ValueError`` if the symbolic planar velocity disagrees with the model's own."""
+def check_planar_velocity(model: VehicleModel, seed: int = 0) -> None:
+    """Raise ``ValueError`` if :func:`planar_velocity_casadi` disagrees with the model's own."""
     import casadi as ca
 
     x = ca.SX.sym("x", model.n)
     fun = ca.Function("v", [x], [planar_velocity_casadi(model, x)])
-    rng = np.random.default_rng(rng_seed)
+    rng = np.random.default_rng(seed)
     for _ in range(3):
         xs = rng.normal(size=model.n)
         got = np.asarray(fun(xs)).ravel()
         want = np.asarray(model.planar_velocity(xs)).ravel()
         if not np.allclose(got, want, atol=1e-9):
             raise ValueError(
-                f"{model.name}: planar velocity is not the position rows of f(x, 0); the NLP"
-                " speed bound needs a symbolic planar velocity"
+                f"{model.name}: the planar velocity is not the position rows of f(x, 0), so the"
+                " NLP cannot express the speed bound"
             )
 
 
 def solver_options(name: str) -> dict[str, Any]:
-    """The ``nlpsol`` options used for plug-in ``name`` (``"sqpmethod"`` or ``"ipopt"``)."""
+    """A copy of the ``nlpsol`` options of plug-in ``name`` (``"sqpmethod"`` or ``"ipopt"``)."""
     if name == "sqpmethod":
         return {**SQP_OPTIONS, "qpsol_options": dict(SQP_OPTIONS["qpsol_options"])}
     if name == "ipopt":
@@ -135,66 +143,60 @@ def solver_options(name: str) -> dict[str, Any]:
     raise ValueError(f"unknown nlp_solver {name!r}; use 'sqpmethod' or 'ipopt'")
 
 
-class NonlinearProblem:
-    """The NLP of one vehicle for one coupling pattern (built once, solved every step).
+class ShootingNLP:
+    """Multiple shooting over independent chains of one model, with a cost given by a subclass.
+
+    A chain c of length L_c has inputs (u_0 … u_{L−1}) and states (x_1 … x_L) as decision
+    variables and its start x_0 read from θ at ``starts[c]``; its dynamics are
+    x_{h+1} = F_δ(x_h, u_h), its inputs lie in U, its planar speed ‖v‖ ≤ v_max (when finite).
+    Subclasses define the cost with :meth:`_cost`. This base owns the layout, the bounds, the
+    ``nlpsol`` (built once, rebuilt lazily after unpickling), the shifted primal-dual warm start
+    and the IPOPT rescue of a failed SQP step.
 
     Args:
-        spec: The vehicle's a-priori knowledge (N, δ, Q, R, S).
-        model: Its model (also the leaders' model: the fleet is homogeneous).
-        p: Terminal penalty P (also the tails' terminal penalty, eq. 4.3c).
-        pattern: Leader terms (slots, delays, tail lengths).
-        settings: Controller settings; ``nlp_solver`` picks the plug-in (any object with that
-            attribute, e.g. :class:`~controllers.settings.DRHCSettings`).
+        model: The vehicle model.
+        dt: Sampling time δ in s.
+        chains: Length of each chain (0 allowed: a chain that is only its start).
+        starts: Offset in θ of each chain's start state.
+        ntheta: Length of θ.
+        solver_name: ``"sqpmethod"`` or ``"ipopt"``.
 
-    The ``nlpsol`` Function is not pickled: it is rebuilt from (spec, P, pattern) on the first
-    solve after unpickling, which gives the same iterates (the warm start is pickled).
+    Attributes:
+        nw, ng: Numbers of decision variables and constraints.
+        rescues: SQP steps retried with IPOPT.
+        last_stats: ``success``, ``return_status`` and ``iter_count`` of the last solver call.
     """
 
     def __init__(
         self,
-        spec: AgentSpec,
         model: VehicleModel,
-        p: np.ndarray,
-        pattern: tuple[LeaderTerm, ...],
-        settings: Any,
+        dt: float,
+        chains: list[int],
+        starts: list[int],
+        ntheta: int,
+        solver_name: str,
     ) -> None:
-        n, m, nh = model.n, model.m, spec.horizon_steps
-        self.spec, self.model, self.p = spec, model, np.asarray(p, dtype=float)
-        self.n, self.m, self.nh, self.pattern = n, m, nh, pattern
-        self.solver_name = str(getattr(settings, "nlp_solver", "sqpmethod"))
+        n, m = model.n, model.m
+        self.model, self.dt, self.n, self.m = model, float(dt), n, m
+        self.ntheta = int(ntheta)
+        self.solver_name = str(solver_name)
         solver_options(self.solver_name)  # validates the name
-        rows = len(pattern)
-        self.tails = tails = [t.tail for t in pattern]
-        # θ = [x0, xc, refs (rows, nh+1, n), offsets, leader targets, y0] as in CondensedQP.
-        th_ref = 2 * n
-        th_off = th_ref + rows * (nh + 1) * n
-        th_lxc = th_off + rows * n
-        th_y0 = th_lxc + rows * n
-        self.ntheta = th_y0 + rows * n
-        self._theta_layout = (th_ref, th_off, th_lxc, th_y0)
-
-        # w = [u_0, x_1, u_1, x_2, …, x_N | v_0, y_1, …, y_d (each tail)]
-        chains = [nh, *tails]
-        starts = np.cumsum([0, *[c * (m + n) for c in chains]])
-        self.nw = int(starts[-1])
-        self._iu, self._ix = [], []  # per chain: (len, m) and (len, n) index arrays
-        for c, s0 in zip(chains, starts[:-1], strict=True):
-            base = s0 + (m + n) * np.arange(c)[:, None]
-            self._iu.append(base + np.arange(m))
-            self._ix.append(base + m + np.arange(n))
-        # g = [dynamics defects of each chain (len·n) | speed bounds (one per state sample)]
-        gstarts = np.cumsum([0, *[c * n for c in chains]])
-        self._ig = [gs + np.arange(c * n).reshape(c, n) for c, gs in zip(chains, gstarts, strict=False)]
+        self._chains, self._starts = list(chains), list(starts)
+        # w = [u_0, x_1, u_1, x_2, … (chain 0) | … (chain 1) | …], interleaved in time.
+        w0 = np.cumsum([0, *[L * (m + n) for L in chains]])
+        self.nw = int(w0[-1])
+        self._iu = [w0[c] + (m + n) * np.arange(L)[:, None] + np.arange(m) for c, L in
+                    enumerate(chains)]  # fmt: skip
+        self._ix = [iu[:, :1] + m + np.arange(n) for iu in self._iu]
+        # g = [dynamics defects of each chain (L·n) | ‖v‖² of each state sample (if bounded)]
+        g0 = np.cumsum([0, *[L * n for L in chains]])
+        self._ig = [g0[c] + np.arange(L * n).reshape(L, n) for c, L in enumerate(chains)]
         self.speed_bounded = math.isfinite(model.speed_max)
-        self._nspeed = int(sum(chains)) if self.speed_bounded else 0
-        self.ng = int(gstarts[-1]) + self._nspeed
-        self._isp = []
-        if self.speed_bounded:
-            sp0 = int(gstarts[-1])
-            ofs = np.cumsum([0, *chains])
-            self._isp = [sp0 + ofs[c] + np.arange(chains[c]) for c in range(len(chains))]
+        n_def = int(g0[-1])
+        s0 = np.cumsum([0, *chains])
+        self._isp = [n_def + s0[c] + np.arange(L) for c, L in enumerate(chains)]
+        self.ng = n_def + (int(s0[-1]) if self.speed_bounded else 0)
 
-        # Bounds.
         self.lbw = np.full(self.nw, -np.inf)
         self.ubw = np.full(self.nw, np.inf)
         for iu in self._iu:
@@ -202,145 +204,72 @@ class NonlinearProblem:
             self.ubw[iu] = model.u_max
         self.lbg = np.zeros(self.ng)
         self.ubg = np.zeros(self.ng)
-        if self.speed_bounded:
-            self.lbg[self.ng - self._nspeed :] = -np.inf
-            self.ubg[self.ng - self._nspeed :] = model.speed_max**2
+        self.lbg[n_def:] = -np.inf
+        self.ubg[n_def:] = model.speed_max**2
 
-        # Shift maps (warm start): sample h of the new guess = sample h + 1 of the old one.
+        # Warm start: sample h of the new guess is sample h + 1 of the last solution.
         self._shift_w = np.arange(self.nw)
         self._shift_g = np.arange(self.ng)
-        for c in range(len(chains)):
-            nxt = np.minimum(np.arange(chains[c]) + 1, chains[c] - 1)
+        for c, L in enumerate(chains):
+            nxt = np.minimum(np.arange(L) + 1, L - 1)
             self._shift_w[self._iu[c]] = self._iu[c][nxt]
             self._shift_w[self._ix[c]] = self._ix[c][nxt]
             self._shift_g[self._ig[c]] = self._ig[c][nxt]
             if self.speed_bounded:
                 self._shift_g[self._isp[c]] = self._isp[c][nxt]
-        self._blocks = cost_blocks(spec, self.p, pattern)
-        self._solver: Any = None
-        self._step: Any = None
-        self._rollout: Any = None
         self._warm: dict[str, np.ndarray] | None = None
+        self.rescues = 0
         self.last_stats: dict[str, Any] = {}
-        self._build()
+        self._solver: Any = None
+        self._rescue: Any = None
+        self._step: Any = None
+        self._sim: dict[int, Any] = {}
+
+    # -- to be provided by subclasses -------------------------------------------------------
+    def _cost(self, us: list[list[Any]], xs: list[list[Any]], th: Any) -> Any:
+        """The symbolic cost from each chain's inputs ``us[c][h]`` and states ``xs[c][h]``.
+
+        ``xs[c][0]`` is the chain's start (from θ); ``th`` is the symbolic θ.
+        """
+        raise NotImplementedError
 
     # -- construction ---------------------------------------------------------------------
     def _build(self) -> None:
-        """Build F_δ, the plan rollout and the ``nlpsol`` Function (once per pattern)."""
+        """Compile F_δ, the chain rollouts and the ``nlpsol`` of the chosen plug-in."""
+        self._step = discrete_dynamics(self.model, self.dt)
+        self._sim = {L: self._step.mapaccum(f"sim{L}", L) for L in set(self._chains) if L}
+        self._solver = self._make_nlpsol(self.solver_name)
+        self._rescue = None
+
+    def _make_nlpsol(self, name: str) -> Any:
+        """Formulate the NLP and compile it for plug-in ``name``.
+
+        The CasADi symbols live only inside this call (symbols do not pickle).
+        """
         import casadi as ca
 
-        n, m, nh = self.n, self.m, self.nh
-        model = self.model
-        step = discrete_dynamics(model, self.spec.dt)
+        n = self.n
         w = ca.SX.sym("w", self.nw)
         th = ca.SX.sym("theta", self.ntheta)
-        th_ref, th_off, th_lxc, th_y0 = self._theta_layout
-        x0, xc = th[0:n], th[n : 2 * n]
-
-        def chain(c: int, start: Any) -> tuple[list[Any], list[Any]]:
-            us = [w[self._iu[c][h]] for h in range(len(self._iu[c]))]
-            xs = [start] + [w[self._ix[c][h]] for h in range(len(self._ix[c]))]
-            return us, xs
-
-        u_own, x_own = chain(0, x0)
-        tails_u, tails_x = [], []
-        for row in range(len(self.pattern)):
-            y0 = th[th_y0 + row * n : th_y0 + (row + 1) * n]
-            if self.tails[row]:
-                v, y = chain(1 + row, y0)
-            else:
-                v, y = [], [y0]
-            tails_u.append(v)
-            tails_x.append(y)
-
-        def ref(row: int, h: int) -> Any:
-            lo = th_ref + (row * (nh + 1) + h) * n
-            return th[lo : lo + n]
-
-        def off(row: int) -> Any:
-            return th[th_off + row * n : th_off + (row + 1) * n]
-
-        def lxc(row: int) -> Any:
-            return th[th_lxc + row * n : th_lxc + (row + 1) * n]
-
-        cost = 0
-        for blk in self._blocks:
-            r = self._residual(blk, u_own, x_own, tails_u, tails_x, xc, ref, off, lxc)
-            cost += ca.bilin(ca.DM(blk.weight), r, r)
-
-        g = []
-        chains_u, chains_x = [u_own, *tails_u], [x_own, *tails_x]
-        for us, xs in zip(chains_u, chains_x, strict=True):
-            for h, uh in enumerate(us):
-                g.append(xs[h + 1] - step(xs[h], uh))
+        us = [[w[iu.tolist()] for iu in self._iu[c]] for c in range(len(self._chains))]
+        xs = [[th[s : s + n]] + [w[ix.tolist()] for ix in self._ix[c]]
+              for c, s in enumerate(self._starts)]  # fmt: skip
+        g = [xs[c][h + 1] - self._step(xs[c][h], us[c][h])
+             for c in range(len(self._chains)) for h in range(len(us[c]))]  # fmt: skip
         if self.speed_bounded:
-            check_planar_velocity(model)
-            for xs in chains_x:
-                for xh in xs[1:]:
-                    v = planar_velocity_casadi(model, xh)
+            check_planar_velocity(self.model)
+            for chain in xs:
+                for xh in chain[1:]:
+                    v = planar_velocity_casadi(self.model, xh)
                     g.append(ca.dot(v, v))
-        nlp = {"x": w, "p": th, "f": cost, "g": ca.vertcat(*g)}
-        self._solver = ca.nlpsol("drhc_nlp", self.solver_name, nlp, solver_options(self.solver_name))
-        # Own plan from (x0, U): the same F_δ, so the broadcast plan is dynamically exact.
-        xs_sym = ca.SX.sym("x0", n)
-        us_sym = ca.SX.sym("U", m, nh)
-        traj = [xs_sym]
-        for h in range(nh):
-            traj.append(step(traj[-1], us_sym[:, h]))
-        self._rollout = ca.Function("plan", [xs_sym, us_sym], [ca.horzcat(*traj)])
-        self._step = step
+        nlp = {"x": w, "p": th, "f": self._cost(us, xs, th), "g": ca.vertcat(*g)}
+        return ca.nlpsol(f"drhc_{name}", name, nlp, solver_options(name))
 
-    @staticmethod
-    def _residual(
-        blk: CostBlock,
-        u_own: list[Any],
-        x_own: list[Any],
-        tails_u: list[list[Any]],
-        tails_x: list[list[Any]],
-        xc: Any,
-        ref: Any,
-        off: Any,
-        lxc: Any,
-    ) -> Any:
-        """The symbolic residual of one cost block (see :class:`~controllers.cost.CostBlock`)."""
-        row, i = blk.row, blk.index
-        if blk.kind == "own_x":
-            return x_own[i] - xc
-        if blk.kind == "own_u":
-            return u_own[i]
-        if blk.kind == "couple_ref":
-            return x_own[i] - ref(row, i) - off(row)
-        if blk.kind == "couple_tail":
-            return x_own[i] - tails_x[row][blk.tail_index] - off(row)
-        if blk.kind == "tail_x":
-            return tails_x[row][i] - lxc(row)
-        if blk.kind == "tail_u":
-            return tails_u[row][i]
-        raise ValueError(f"unknown cost block {blk.kind!r}")  # pragma: no cover
+    # -- solving --------------------------------------------------------------------------
+    def _solve_w(self, theta: np.ndarray) -> np.ndarray | None:
+        """Solve for θ from the shifted warm start; the decision vector, or ``None`` on failure.
 
-    # -- interface shared with CondensedQP ------------------------------------------------
-    def theta(
-        self,
-        x0: np.ndarray,
-        xc: np.ndarray,
-        refs: np.ndarray,
-        offsets: np.ndarray,
-        leader_xc: np.ndarray,
-        y0: np.ndarray,
-    ) -> np.ndarray:
-        """Stack the per-step data into θ (unused reference samples, NaN, become 0)."""
-        return np.concatenate(
-            [x0, xc, np.nan_to_num(refs, nan=0.0).ravel(), offsets.ravel(), leader_xc.ravel(),
-             y0.ravel()]
-        )  # fmt: skip
-
-    def solve(self, theta: np.ndarray, x0: np.ndarray) -> Solution:
-        """Solve for θ, warm-started from the previous solution shifted by one step.
-
-        Returns:
-            The own inputs (N, m) and the plan (N + 1, n) simulated from ``x0`` with them through
-            F_δ; ``success`` is the solver's verdict (never raises); ``constrained`` tells
-            whether an input (or speed) bound is active.
+        A failed SQP step is retried with IPOPT from the same start (:data:`SQP_RESCUE`).
         """
         if self._solver is None:
             self._build()
@@ -355,64 +284,197 @@ class NonlinearProblem:
             args.update(self._warm)
         else:
             args["x0"] = self._cold_start(theta)
+        w, lam_w, lam_g, ok = self._call(self._solver, args)
+        if not ok and self.solver_name == "sqpmethod" and SQP_RESCUE:
+            if self._rescue is None:
+                self._rescue = self._make_nlpsol("ipopt")
+            self.rescues += 1
+            w, lam_w, lam_g, ok = self._call(self._rescue, args)
+        if not ok:
+            # The controller applies the previous plan shifted (eq. 6.8a), so the next guess is
+            # the previous guess shifted once more (a cold start after a failure tends to fail).
+            warm = self._warm
+            if warm is not None:
+                warm = self._shifted(warm["x0"], warm["lam_x0"], warm["lam_g0"])
+            self._warm = warm
+            return None
+        self._warm = self._shifted(w, lam_w, lam_g)
+        return w
+
+    def _chain_inputs(self, w: np.ndarray, c: int) -> np.ndarray:
+        """Inputs (L, m) of chain ``c``, clipped to U (removes solver round-off)."""
+        out: np.ndarray = np.clip(w[self._iu[c]], self.model.u_min, self.model.u_max)
+        return out
+
+    def _simulate(self, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """States (L + 1, n) from ``x0`` under inputs ``u`` (L, m) through F_δ."""
+        return np.vstack([x0, np.asarray(self._sim[len(u)](x0, u.T)).T])
+
+    def _active(self, u: np.ndarray) -> bool:
+        """Whether any input sits on a bound of U."""
+        span = self.model.u_max - self.model.u_min
+        tol = 1e-6 * np.maximum(span, 1.0)
+        return bool(np.any(u <= self.model.u_min + tol) or np.any(u >= self.model.u_max - tol))
+
+    def _call(
+        self, solver: Any, args: dict[str, Any]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """One ``nlpsol`` call: (w, λ_w, λ_g, success); a failure is reported, never raised."""
         try:
-            sol = self._solver(**args)
-            stats = self._solver.stats()
+            sol = solver(**args)
+            stats = solver.stats()
         except RuntimeError as e:  # a plug-in that raises despite error_on_fail=False
-            self._warm = None
             self.last_stats = {"success": False, "return_status": str(e)}
-            return self._failed(x0)
+            empty = np.zeros(0)
+            return empty, empty, empty, False
         self.last_stats = {
-            k: stats.get(k) for k in ("success", "return_status", "iter_count") if k in stats
+            k: stats[k] for k in ("success", "return_status", "iter_count") if k in stats
         }
         w = np.asarray(sol["x"]).ravel()
         ok = bool(stats.get("success", False)) and bool(np.all(np.isfinite(w)))
-        if not ok:
-            self._warm = None
-            return self._failed(x0)
-        u = w[self._iu[0]]
-        u = np.clip(u, self.model.u_min, self.model.u_max)
-        x = np.asarray(self._rollout(x0, u.T)).T
-        self._warm = self._shifted(w, np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel())
-        tol = 1e-6 * np.maximum(1.0, np.abs(self.ubw[self._iu[0]]))
-        constrained = bool(
-            np.any(u <= self.model.u_min + tol) or np.any(u >= self.model.u_max - tol)
-        )
-        return Solution(u, x, True, constrained)
-
-    # -- internals ----------------------------------------------------------------------------
-    def _failed(self, x0: np.ndarray) -> Solution:
-        nan_u = np.full((self.nh, self.m), np.nan)
-        x = np.full((self.nh + 1, self.n), np.nan)
-        x[0] = x0
-        return Solution(nan_u, x, False, False)
+        return w, np.asarray(sol["lam_x"]).ravel(), np.asarray(sol["lam_g"]).ravel(), ok
 
     def _cold_start(self, theta: np.ndarray) -> np.ndarray:
-        """Zero inputs, states propagated from x_0 (and each tail from y_0) through F_δ."""
-        n = self.n
-        th_y0 = self._theta_layout[3]
+        """Zero inputs; each chain's states propagated from its start through F_δ."""
         w = np.zeros(self.nw)
-        starts = [theta[:n]] + [
-            theta[th_y0 + r * n : th_y0 + (r + 1) * n] for r in range(len(self.pattern))
-        ]
-        zero = np.zeros(self.m)
-        for c, x in enumerate(starts):
-            for h in range(len(self._ix[c])):
-                x = np.asarray(self._step(x, zero)).ravel()
-                w[self._ix[c][h]] = x
+        for c, (L, s) in enumerate(zip(self._chains, self._starts, strict=True)):
+            if L:
+                start = theta[s : s + self.n]
+                w[self._ix[c]] = np.asarray(self._sim[L](start, np.zeros((self.m, L)))).T
         return w
 
-    def _shifted(self, w: np.ndarray, lam_w: np.ndarray, lam_g: np.ndarray) -> dict[str, np.ndarray]:
-        """Primal and dual warm start: every chain advanced by one step (last state re-stepped)."""
+    def _shifted(
+        self, w: np.ndarray, lam_w: np.ndarray, lam_g: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Primal-dual warm start: each chain advanced one step, its last state re-stepped."""
         w0 = w[self._shift_w]
         for iu, ix in zip(self._iu, self._ix, strict=True):
-            if len(ix) == 0:
-                continue
-            w0[ix[-1]] = np.asarray(self._step(w[ix[-1]], w[iu[-1]])).ravel()
+            if len(ix):
+                w0[ix[-1]] = np.asarray(self._step(w[ix[-1]], w[iu[-1]])).ravel()
         return {"x0": w0, "lam_x0": lam_w[self._shift_w], "lam_g0": lam_g[self._shift_g]}
+
+    def reset_warm_start(self) -> None:
+        """Forget the warm start (the next solve starts cold)."""
+        self._warm = None
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for key in ("_solver", "_step", "_rollout"):
-            state[key] = None  # rebuilt on the first solve after unpickling
+        state.update(_solver=None, _rescue=None, _step=None, _sim={})  # rebuilt on first solve
         return state
+
+
+class NonlinearProblem(ShootingNLP):
+    """The NLP P_D^i(t_k) of one vehicle for one coupling pattern (built once, solved each step).
+
+    Chain 0 is the vehicle itself (length N, start x_0); chain 1 + row is the estimated tail of
+    leader term ``row`` (length d, start y_0, eq. 4.5c; length 0 when the tail is not estimated).
+
+    Args:
+        spec: The vehicle's a-priori knowledge (N, δ, Q, R, S).
+        model: Its model (also the leaders' model: the fleet is homogeneous).
+        p: Terminal penalty P (also the tails' terminal penalty, eq. 4.3c).
+        pattern: Leader terms (slots, delays d, tail lengths).
+        settings: Controller settings; its ``nlp_solver`` picks the plug-in (e.g. a
+            :class:`~controllers.settings.DRHCSettings`).
+
+    Attributes:
+        n, m, nh: State, input and horizon sizes.
+        ntheta: Length of θ.
+
+    Pickling drops the compiled CasADi Functions (an ``nlpsol`` does pickle, but at ~13 MB per
+    pattern); they are rebuilt from (spec, P, pattern) on the first solve after unpickling. The
+    warm start is kept, so an unpickled problem continues with identical iterates.
+    """
+
+    def __init__(
+        self,
+        spec: AgentSpec,
+        model: VehicleModel,
+        p: np.ndarray,
+        pattern: tuple[LeaderTerm, ...],
+        settings: Any,
+    ) -> None:
+        n, nh, rows = model.n, spec.horizon_steps, len(pattern)
+        # θ = [x0, xc, refs (rows, nh+1, n), offsets, leader targets, y0], as in CondensedQP.
+        th_ref = 2 * n
+        th_off = th_ref + rows * (nh + 1) * n
+        th_lxc = th_off + rows * n
+        th_y0 = th_lxc + rows * n
+        super().__init__(
+            model,
+            spec.dt,
+            [nh, *[t.tail for t in pattern]],
+            [0, *[th_y0 + r * n for r in range(rows)]],
+            th_y0 + rows * n,
+            str(getattr(settings, "nlp_solver", "sqpmethod")),
+        )
+        self.spec, self.p = spec, np.asarray(p, dtype=float)
+        self.nh, self.pattern = nh, pattern
+        self._theta_layout = (th_ref, th_off, th_lxc, th_y0)
+        self._blocks = cost_blocks(spec, self.p, pattern)
+        self._build()
+
+    def _cost(self, us: list[list[Any]], xs: list[list[Any]], th: Any) -> Any:
+        """J_D^i (eq. 4.3): Σ over the cost blocks of residualᵀ W residual."""
+        import casadi as ca
+
+        cost = 0
+        for blk in self._blocks:
+            r = self._residual(blk, us, xs, th)
+            cost += ca.bilin(ca.DM(blk.weight), r, r)
+        return cost
+
+    def _residual(self, blk: CostBlock, us: list[list[Any]], xs: list[list[Any]], th: Any) -> Any:
+        """The symbolic residual of one cost block (see :class:`~controllers.cost.CostBlock`)."""
+        n, nh = self.n, self.nh
+        th_ref, th_off, th_lxc, _ = self._theta_layout
+        row, i = blk.row, blk.index
+        if blk.kind == "own_x":
+            return xs[0][i] - th[n : 2 * n]
+        if blk.kind == "own_u":
+            return us[0][i]
+        offset = th[th_off + row * n : th_off + (row + 1) * n]
+        if blk.kind == "couple_ref":
+            lo = th_ref + (row * (nh + 1) + i) * n
+            return xs[0][i] - th[lo : lo + n] - offset
+        if blk.kind == "couple_tail":
+            return xs[0][i] - xs[1 + row][blk.tail_index] - offset
+        if blk.kind == "tail_x":
+            return xs[1 + row][i] - th[th_lxc + row * n : th_lxc + (row + 1) * n]
+        if blk.kind == "tail_u":
+            return us[1 + row][i]
+        raise ValueError(f"unknown cost block {blk.kind!r}")  # pragma: no cover
+
+    # -- interface shared with CondensedQP ------------------------------------------------
+    def theta(
+        self,
+        x0: np.ndarray,
+        xc: np.ndarray,
+        refs: np.ndarray,
+        offsets: np.ndarray,
+        leader_xc: np.ndarray,
+        y0: np.ndarray,
+    ) -> np.ndarray:
+        """θ for this step (see :func:`controllers.cost.stack_theta`)."""
+        return stack_theta(x0, xc, refs, offsets, leader_xc, y0)
+
+    def solve(self, theta: np.ndarray, x0: np.ndarray) -> Solution:
+        """Solve for θ, warm-started from the previous solution shifted by one step.
+
+        Args:
+            theta: Parameters from :meth:`theta`.
+            x0: Own state (n,), the plan's first sample.
+
+        Returns:
+            Own inputs (N, m) and the plan (N + 1, n) simulated from ``x0`` with those inputs
+            through F_δ (so it is exactly what the env does with them); ``success`` is the
+            solver's verdict (a failure returns NaN inputs, it never raises); ``constrained``
+            tells whether an input bound is active.
+        """
+        w = self._solve_w(theta)
+        if w is None:
+            x = np.full((self.nh + 1, self.n), np.nan)
+            x[0] = x0
+            return Solution(np.full((self.nh, self.m), np.nan), x, False, False)
+        u = self._chain_inputs(w, 0)
+        return Solution(u, self._simulate(x0, u), True, self._active(u))

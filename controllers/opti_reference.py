@@ -48,10 +48,18 @@ class OptiReference:
         self.y0 = [opti.parameter(n) for _ in range(rows)]
         tails_x: list[Any] = []
         tails_u: list[Any] = []
+        cv = ca.DM(np.stack([model.planar_velocity(e) for e in np.eye(n)], axis=1))
+
+        def speed_bound(state: Any) -> None:
+            if np.isfinite(model.speed_max):  # the exact ‖v‖ ≤ v_max (the QP uses a polygon)
+                v = cv @ state
+                opti.subject_to(ca.sumsqr(v) <= model.speed_max**2)
+
         opti.subject_to(x[:, 0] == self.x0)
         for h in range(nh):
             opti.subject_to(x[:, h + 1] == ad @ x[:, h] + bd @ u[:, h])
             opti.subject_to(opti.bounded(model.u_min, u[:, h], model.u_max))
+            speed_bound(x[:, h + 1])
         for row, term in enumerate(pattern):
             if term.tail:
                 y = opti.variable(n, term.tail + 1)
@@ -60,6 +68,7 @@ class OptiReference:
                 for s in range(term.tail):
                     opti.subject_to(y[:, s + 1] == ad @ y[:, s] + bd @ v[:, s])
                     opti.subject_to(opti.bounded(model.u_min, v[:, s], model.u_max))
+                    speed_bound(y[:, s + 1])
             else:
                 y, v = None, None
             tails_x.append(y)

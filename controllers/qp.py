@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.cost import CostBlock, LeaderTerm, cost_blocks
+from controllers.cost import CostBlock, LeaderTerm, cost_blocks, stack_theta
 from drhc_env.models import LTIModel
 from drhc_env.spec import AgentSpec
 
@@ -46,6 +46,20 @@ def _sqrtm_psd(w: np.ndarray) -> np.ndarray:
     vals, vecs = np.linalg.eigh(0.5 * (w + w.T))
     out: np.ndarray = (vecs * np.sqrt(np.clip(vals, 0.0, None))) @ vecs.T
     return out
+
+
+def satisfies_bounds(qp: Any, z: np.ndarray, theta: np.ndarray, tol: float = 1e-9) -> bool:
+    """Whether z of a condensed QP ``qp`` meets its input boxes and the true ‖v‖ ≤ v_max.
+
+    ``qp`` provides ``lbz``, ``ubz``, ``vmax``, ``_speed_bounded`` and the velocity maps
+    ``_vel_z``, ``_vel_t`` (velocity at every predicted sample = vel_z z + vel_t θ).
+    """
+    if np.any(z < qp.lbz - tol) or np.any(z > qp.ubz + tol):
+        return False
+    if not qp._speed_bounded:
+        return True
+    v = (qp._vel_z @ z + qp._vel_t @ theta).reshape(-1, 2)
+    return bool(np.all(np.einsum("ij,ij->i", v, v) <= qp.vmax**2 * (1 + 1e-9)))
 
 
 class CondensedQP:
@@ -209,20 +223,12 @@ class CondensedQP:
         leader_xc: np.ndarray,
         y0: np.ndarray,
     ) -> np.ndarray:
-        """Stack the per-step data into θ (unused reference samples, NaN, become 0)."""
-        return np.concatenate(
-            [x0, xc, np.nan_to_num(refs, nan=0.0).ravel(), offsets.ravel(), leader_xc.ravel(),
-             y0.ravel()]
-        )  # fmt: skip
+        """θ for this step (see :func:`controllers.cost.stack_theta`)."""
+        return stack_theta(x0, xc, refs, offsets, leader_xc, y0)
 
     def feasible(self, z: np.ndarray, theta: np.ndarray, tol: float = 1e-9) -> bool:
         """Whether z satisfies the input boxes and the true speed bound ‖v‖ ≤ v_max."""
-        if np.any(z < self.lbz - tol) or np.any(z > self.ubz + tol):
-            return False
-        if not self._speed_bounded:
-            return True
-        v = (self._vel_z @ z + self._vel_t @ theta).reshape(-1, 2)
-        return bool(np.all(np.einsum("ij,ij->i", v, v) <= self.vmax**2 * (1 + 1e-9)))
+        return satisfies_bounds(self, z, theta, tol)
 
     def solve(self, theta: np.ndarray, x0: np.ndarray) -> Solution:
         """Solve for θ; the unconstrained optimum is used whenever it is feasible."""
