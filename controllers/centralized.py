@@ -37,7 +37,7 @@ import numpy as np
 
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks
 from controllers.nlp import ShootingNLP
-from controllers.qp import satisfies_bounds
+from controllers.qp import satisfies_bounds, solve_constrained
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.models import LTIModel, VehicleModel
 from drhc_env.spec import AgentSpec
@@ -262,42 +262,7 @@ class FleetQP:
         self._warm = None
 
     def _solve_constrained(self, theta: np.ndarray) -> tuple[np.ndarray, bool]:
-        import casadi as ca
-
-        if self._solver is None:
-            struct = {"h": ca.DM(self._h).sparsity()}
-            if self._speed_bounded:
-                struct["a"] = ca.DM(self._c_z).sparsity()
-            self._solver = ca.conic("fleet_qp", "daqp", struct, {"error_on_fail": False})
-        args: dict[str, Any] = {
-            "h": self._h,
-            "g": self._g @ theta,
-            "lbx": self.lbz,
-            "ubx": self.ubz,
-        }
-        if self._speed_bounded:
-            args.update(
-                a=self._c_z,
-                uba=self._poly_rhs - self._c_t @ theta,
-                lba=np.full(len(self._c_z), -np.inf),
-            )
-        if self._warm is not None:
-            args.update(self._warm)
-        try:
-            sol = self._solver(**args)
-            ok = bool(self._solver.stats().get("success", False))
-        except RuntimeError:
-            self._warm = None
-            return np.full(self.nz, np.nan), False
-        z = np.asarray(sol["x"]).ravel()
-        ok = ok and bool(np.all(np.isfinite(z)))
-        if ok:
-            self._warm = {"x0": z, "lam_x0": np.asarray(sol["lam_x"]).ravel()}
-            if self._speed_bounded:
-                self._warm["lam_a0"] = np.asarray(sol["lam_a"]).ravel()
-        else:
-            self._warm = None
-        return z, ok
+        return solve_constrained(self, theta, "fleet_qp")
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

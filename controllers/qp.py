@@ -62,6 +62,47 @@ def satisfies_bounds(qp: Any, z: np.ndarray, theta: np.ndarray, tol: float = 1e-
     return bool(np.all(np.einsum("ij,ij->i", v, v) <= qp.vmax**2 * (1 + 1e-9)))
 
 
+def solve_constrained(qp: Any, theta: np.ndarray, name: str) -> tuple[np.ndarray, bool]:
+    """Solve the constrained QP of a condensed problem ``qp`` with DAQP, warm-started.
+
+    ``qp`` provides the Hessian ``_h``, gradient map ``_g`` (gradient = H z + G θ), the boxes
+    ``lbz``/``ubz``, the speed polygon ``_c_z``, ``_c_t``, ``_poly_rhs`` (if ``_speed_bounded``)
+    and the slots ``_solver`` and ``_warm``. DAQP (dense active set) is as fast as qpOASES on
+    these problems and prints nothing. Never raises: a failure returns ``(NaN…, False)``.
+    """
+    import casadi as ca
+
+    if qp._solver is None:
+        struct = {"h": ca.DM(qp._h).sparsity()}
+        if qp._speed_bounded:
+            struct["a"] = ca.DM(qp._c_z).sparsity()
+        qp._solver = ca.conic(name, "daqp", struct, {"error_on_fail": False})
+    args: dict[str, Any] = {"h": qp._h, "g": qp._g @ theta, "lbx": qp.lbz, "ubx": qp.ubz}
+    if qp._speed_bounded:
+        args.update(
+            a=qp._c_z,
+            uba=qp._poly_rhs - qp._c_t @ theta,
+            lba=np.full(len(qp._c_z), -np.inf),
+        )
+    if qp._warm is not None:
+        args.update(qp._warm)
+    try:
+        sol = qp._solver(**args)
+        ok = bool(qp._solver.stats().get("success", False))
+    except RuntimeError:
+        qp._warm = None
+        return np.full(len(qp.lbz), np.nan), False
+    z = np.asarray(sol["x"]).ravel()
+    ok = ok and bool(np.all(np.isfinite(z)))
+    if ok:
+        qp._warm = {"x0": z, "lam_x0": np.asarray(sol["lam_x"]).ravel()}
+        if qp._speed_bounded:
+            qp._warm["lam_a0"] = np.asarray(sol["lam_a"]).ravel()
+    else:
+        qp._warm = None
+    return z, ok
+
+
 class CondensedQP:
     """The QP of one vehicle for one coupling pattern (built once, solved every step).
 
@@ -243,39 +284,7 @@ class CondensedQP:
         return Solution(u, x, success, constrained)
 
     def _solve_constrained(self, theta: np.ndarray) -> tuple[np.ndarray, bool]:
-        import casadi as ca
-
-        if self._solver is None:
-            self._build_solver(ca)
-        args: dict[str, Any] = {
-            "h": self._h,
-            "g": self._g @ theta,
-            "lbx": self.lbz,
-            "ubx": self.ubz,
-        }
-        if self._speed_bounded:
-            args["a"] = self._c_z
-            args["uba"] = self._poly_rhs - self._c_t @ theta
-            args["lba"] = -np.inf * np.ones(len(self._c_z))
-        if self._warm is not None:
-            args.update(self._warm)
-        sol = self._solver(**args)
-        ok = bool(self._solver.stats().get("success", False))
-        z = np.asarray(sol["x"]).ravel()
-        if ok and np.all(np.isfinite(z)):
-            self._warm = {"x0": z, "lam_x0": np.asarray(sol["lam_x"]).ravel()}
-            if self._speed_bounded:
-                self._warm["lam_a0"] = np.asarray(sol["lam_a"]).ravel()
-        else:
-            self._warm = None
-        return z, ok and bool(np.all(np.isfinite(z)))
-
-    def _build_solver(self, ca: Any) -> None:
-        struct = {"h": ca.DM(self._h).sparsity()}
-        if self._speed_bounded:
-            struct["a"] = ca.DM(self._c_z).sparsity()
-        # DAQP (dense active set): as fast as qpOASES on these problems, and silent.
-        self._solver = ca.conic("drhc_qp", "daqp", struct, {"error_on_fail": False})
+        return solve_constrained(self, theta, "drhc_qp")
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
