@@ -7,6 +7,7 @@ the newest plans of its leaders with their ages. Rewards are minus each vehicle'
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -32,6 +33,7 @@ from drhc_env.spec import AgentSpec
 from drhc_env.targets import TargetTrack
 
 ACTION_MODES = ("plan", "u")
+_total = np.add.reduce  # called with axis=None: the sum of all elements, without .sum()'s wrapper
 
 
 def _weights(m: np.ndarray) -> np.ndarray:
@@ -248,6 +250,8 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         )
         self.network.reset(np.random.default_rng(net_seq))
         self._settled: tuple[np.ndarray, ...] | None = None
+        self._settled_ages: tuple[float, float] = (0.0, 0.0)
+        self._age_total: tuple[float, float] = (0.0, 0.0)
         self.k = 0
         self.agents = self.possible_agents[:]
         self._plans = np.zeros((self.n_vehicles, *self._plan_shape))
@@ -281,13 +285,14 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
 
         with np.errstate(over="ignore", invalid="ignore"):  # divergence is detected below
             e_vehicle = self._vehicle_error(x)
-            track = _quadratic(x - self._targets.at(k), self._Q)
+            target = self._targets.at(k)
+            track = _quadratic(x - target, self._Q)
             effort = _quadratic(u, self._R)
             stage = (track + effort + e_vehicle) * self.dt
-        fe = float(e_vehicle.sum())
+        fe = float(_total(e_vehicle, None))
         # A non-finite state propagates into the stage costs (inf·0 and NaN·0 are NaN).
-        diverged = not (fe <= self._divergence_bound and np.isfinite(stage.sum()))
-        obs = self._observations()
+        diverged = not (fe <= self._divergence_bound and math.isfinite(_total(stage, None)))
+        obs = self._observations(target)
         assert self.log is not None
         self.log.record_step(
             k, x, u, plans, fe, track, effort, self.network.bandwidth_used, self._age_total
@@ -464,8 +469,10 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self, u: np.ndarray, plans: np.ndarray | None, alloc: np.ndarray, rows: list[int]
     ) -> None:
         """One finiteness check for the fleet; name the culprit only when it fails."""
-        total = u.sum() + alloc.sum() + (0.0 if plans is None else plans.sum())
-        if np.isfinite(total):  # non-finite if any term is (or if the sum overflows)
+        total = (
+            _total(u, None) + _total(alloc, None) + (0.0 if plans is None else _total(plans, None))
+        )
+        if math.isfinite(total):  # non-finite if any term is (or if the sum overflows)
             return
         every = list(range(self.n_vehicles))
         for field, arr, owners in (("u", u, every), ("plan", plans, every), ("alloc", alloc, rows)):
@@ -508,13 +515,17 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
             )
         return arr
 
-    def _observations(self) -> dict[str, dict[str, np.ndarray]]:
+    def _observations(self, target: np.ndarray | None = None) -> dict[str, dict[str, np.ndarray]]:
+        """Every agent's observation at step k (``target``: x^{c}(t_k), if already at hand)."""
         k, net = self.k, self.network
+        if target is None:
+            target = self._targets.at(k)
         lsafe, has = self._obs_link, self._obs_has
         plans = net.held_plan_ext[self._obs_pad_link]
         if self._settled is not None and net.settle_step is not None and k > net.settle_step:
             # Fixed delays after the first plans and acks arrived: the bookkeeping is constant.
             mask, ages, fdelay, acks = (a.copy() for a in self._settled)
+            age_total = self._settled_ages
         else:
             sent = net.plans.held_ext[self._obs_pad_link]
             mask = (sent >= 0).astype(float)
@@ -522,8 +533,10 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
             fdelay = net.delay[self._obs_flink] * self._follower_exists
             acked = net.acked_ext[self._obs_pad_flink]
             acks = np.where(acked >= 0, k - acked, -1).astype(float)
+            age_total = (float(_total(ages * mask, None)), float(_total(mask, None)))
             if net.settle_step is not None and k == net.settle_step:
                 self._settled = (mask, ages, fdelay, acks)
+                self._settled_ages = age_total
                 mask, ages, fdelay, acks = (a.copy() for a in self._settled)
         if self._has_faults:
             status = net.faults.status(k * self.dt)
@@ -532,12 +545,12 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
             flags = np.concatenate([own, has & link_faulty[lsafe]], axis=1).astype(float)
         else:
             flags = self._no_flags.copy()
-        tnow = self._targets.at(k).copy()
+        tnow = target.copy()
         x = self.X.copy()
         offsets = self._obs_offsets.copy()
-        leader_targets = self._targets.at(k)[self._obs_leader] * self._obs_has[:, :, None]
+        leader_targets = target[self._obs_leader] * self._obs_has[:, :, None]
         t = np.full((self.n_vehicles, 1), k * self.dt)
-        self._age_total = (float((ages * mask).sum()), float(mask.sum()))
+        self._age_total = age_total
         obs = {
             a: {
                 "state": x[i],

@@ -89,6 +89,9 @@ def project_shares(shares: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         The feasible shares and, per row, whether anything was changed.
     """
     s = np.maximum(shares, 0.0)
-    total = s.sum(axis=-1, keepdims=True)
-    changed = (total[..., 0] > 1.0) | (shares.min(axis=-1) < 0.0)
-    return s / np.maximum(total, 1.0), changed
+    total = np.add.reduce(s, axis=-1)  # (plain ufunc reductions: no .sum() wrapper overhead)
+    over = total > 1.0
+    changed = over | (np.minimum.reduce(shares, axis=-1) < 0.0)
+    if over.any():
+        s = s / np.maximum(total, 1.0)[..., None]
+    return s, changed
