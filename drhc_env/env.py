@@ -14,6 +14,7 @@ from typing import Any, ClassVar
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from drhc_env.actions import ActionReader
 from drhc_env.episode_log import EpisodeLog
 from drhc_env.models import VehicleModel
 from drhc_env.network import (
@@ -198,6 +199,13 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         )
         if action_mode == "u" and self.model.is_lti:
             self._extrap = self._lti_extrapolation()
+        self._actions = ActionReader(
+            self.possible_agents,
+            m=self.model.m,
+            plan_shape=self._plan_shape,
+            max_followers=self._fmax,
+            plan_actions=action_mode == "plan",
+        )
         self._seed_seq = np.random.SeedSequence()
         self._renderer: Any = None
         self.log: EpisodeLog | None = None
@@ -256,7 +264,6 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self.agents = self.possible_agents[:]
         self._plans = np.zeros((self.n_vehicles, *self._plan_shape))
         self._u = np.zeros((self.n_vehicles, self.model.m))
-        self._no_alloc = np.zeros((0, self._fmax))
         self._alloc_projected = 0
         obs = self._observations()
         self.log = EpisodeLog(self, self.max_steps)
@@ -395,95 +402,11 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
 
     def _read_actions(self, actions: Mapping[str, Any]) -> None:
         """Validate the fleet's actions; nothing is changed unless all of them are valid."""
-        agents = self.agents
-        try:
-            acts = [actions[a] for a in agents]
-        except KeyError:
-            missing = [a for a in agents if a not in actions]
-            raise ValueError(
-                f"actions missing for agent(s) {missing}; every live agent must act"
-            ) from None
-        parsed = self._stack_actions(acts) if len(agents) == self.n_vehicles else None
-        if parsed is None:
-            parsed = self._parse_one_by_one(agents, acts)
-        u, plans, alloc, rows = parsed
-        self._check_finite(u, plans, alloc, rows)
+        u, plans, alloc, rows = self._actions.read(self.agents, actions, self._u, self._plans)
         self._u = u
         if plans is not None:
             self._plans = plans
         self._set_shares(alloc, rows)
-
-    def _stack_actions(
-        self, acts: list[Any]
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list[int]] | None:
-        """Fast path: the whole fleet's actions stack into arrays of the right shapes (or None)."""
-        try:
-            if self.action_mode != "plan":
-                u = np.array(acts, dtype=float)
-                return (u, None, self._no_alloc, []) if u.shape == self._u.shape else None
-            u = np.array([act["u"] for act in acts], dtype=float)
-            plans = np.array([act["plan"] for act in acts], dtype=float)
-            allocs = [act.get("alloc") for act in acts]
-            if u.shape != self._u.shape or plans.shape != self._plans.shape:
-                return None
-            rows = [i for i, al in enumerate(allocs) if al is not None]
-            if not rows:
-                return u, plans, self._no_alloc, rows
-            alloc = np.array([allocs[i] for i in rows], dtype=float)
-            if alloc.shape != (len(rows), self._fmax):
-                return None
-            return u, plans, alloc, rows
-        except (KeyError, TypeError, ValueError, AttributeError, IndexError):
-            return None
-
-    def _parse_one_by_one(
-        self, agents: list[str], acts: list[Any]
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, list[int]]:
-        """Slow path: validate each agent's action separately, for a precise error."""
-        m = self.model.m
-        u = self._u.copy()
-        plans = self._plans.copy() if self.action_mode == "plan" else None
-        alloc_list: list[np.ndarray] = []
-        rows: list[int] = []
-        for a, act in zip(agents, acts, strict=True):
-            i = self._index[a]
-            if plans is None:
-                u[i] = self._shaped(a, "u", act, (m,))
-                continue
-            if not isinstance(act, Mapping) or "u" not in act or "plan" not in act:
-                keys = f" with keys {sorted(act)}" if isinstance(act, Mapping) else ""
-                raise ValueError(
-                    f"action of {a} must be a dict with keys 'u' ({m},) and 'plan'"
-                    f" {self._plan_shape} (and optionally 'alloc' ({self._fmax},));"
-                    f" got {type(act).__name__}{keys}"
-                )
-            u[i] = self._shaped(a, "u", act["u"], (m,))
-            plans[i] = self._shaped(a, "plan", act["plan"], self._plan_shape)
-            if act.get("alloc") is not None:
-                alloc_list.append(self._shaped(a, "alloc", act["alloc"], (self._fmax,)))
-                rows.append(i)
-        alloc = np.array(alloc_list) if alloc_list else self._no_alloc
-        return u, plans, alloc, rows
-
-    def _check_finite(
-        self, u: np.ndarray, plans: np.ndarray | None, alloc: np.ndarray, rows: list[int]
-    ) -> None:
-        """One finiteness check for the fleet; name the culprit only when it fails."""
-        total = (
-            _total(u, None) + _total(alloc, None) + (0.0 if plans is None else _total(plans, None))
-        )
-        if math.isfinite(total):  # non-finite if any term is (or if the sum overflows)
-            return
-        every = list(range(self.n_vehicles))
-        for field, arr, owners in (("u", u, every), ("plan", plans, every), ("alloc", alloc, rows)):
-            if arr is None or arr.size == 0:
-                continue
-            bad = np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1))
-            if bad.size:
-                agent = self.possible_agents[owners[int(bad[0])]]
-                raise ValueError(
-                    f"action '{field}' of {agent}: contains NaN or inf: {arr[bad[0]].tolist()}"
-                )
 
     def _set_shares(self, alloc: np.ndarray, rows: list[int]) -> None:
         """Turn requested shares into feasible ones (clip at 0, scale rows down to sum 1)."""
@@ -500,20 +423,6 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         else:
             self._shares = self.network.shares.copy()
             self._shares[rows] = s
-
-    @staticmethod
-    def _shaped(agent: str, field: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"action '{field}' of {agent}: expected numbers of shape {shape}, got {value!r}"
-            ) from None
-        if arr.shape != shape:
-            raise ValueError(
-                f"action '{field}' of {agent}: expected shape {shape}, got {arr.shape}"
-            )
-        return arr
 
     def _observations(self, target: np.ndarray | None = None) -> dict[str, dict[str, np.ndarray]]:
         """Every agent's observation at step k (``target``: x^{c}(t_k), if already at hand)."""
