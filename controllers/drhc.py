@@ -147,20 +147,13 @@ class DRHCController:
         spec = self._spec
         assert spec is not None
         model, nh = spec.model, spec.horizon_steps
-        if self._prev is not None:
-            shifted = list(self._prev.u[1:])
-            tail_from = self._prev.x[-1]
-        else:
-            shifted, tail_from = [], x0
+        shifted = self._prev.u[1:] if self._prev is not None else np.empty((0, model.m))
         u = np.empty((nh, model.m))
         x = np.empty((nh + 1, model.n))
         x[0] = x0
         for h in range(nh):
-            if h < len(shifted):
-                u[h] = shifted[h]
-            else:
-                ref = tail_from if h == len(shifted) and self._prev is not None else x[h]
-                u[h] = self.K @ (ref - xc)
+            # The shifted inputs, then the terminal law on the state they lead to.
+            u[h] = shifted[h] if h < len(shifted) else self.K @ (x[h] - xc)
             u[h] = np.clip(u[h], model.u_min, model.u_max)
             x[h + 1] = self._stepper(x[h], u[h])
         return Solution(u, x, False, False)

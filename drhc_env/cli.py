@@ -19,7 +19,7 @@ from rich.table import Table
 from rich.text import Text
 
 import drhc_env
-from drhc_env.cli_run import cmd_run, scenario_overrides
+from drhc_env.cli_run import cmd_run, jsonable, scenario_overrides
 from drhc_env.controller import BENCHMARK_GROUP, registered
 from drhc_env.scenarios import ScenarioError, list_scenarios, load_scenario
 
@@ -154,7 +154,7 @@ def cmd_perf(args: argparse.Namespace, console: Console) -> int:
         if status:
             status.stop()
     if args.json:
-        print(json.dumps(_jsonable(out), indent=2, allow_nan=False))
+        print(json.dumps(jsonable(out), indent=2, allow_nan=False))
         return 0
     if "env_throughput" in out:
         _print_throughput(out["env_throughput"], console)
@@ -233,18 +233,6 @@ def _print_section(name: str, section: Any, console: Console) -> None:
 
     walk("", section)
     console.print(t)
-
-
-def _jsonable(node: Any) -> Any:
-    if isinstance(node, dict):
-        return {str(k): _jsonable(v) for k, v in node.items()}
-    if isinstance(node, (list, tuple)):
-        return [_jsonable(v) for v in node]
-    if isinstance(node, float) and not math.isfinite(node):
-        return None
-    if hasattr(node, "item"):
-        return _jsonable(node.item())
-    return node
 
 
 def _add_scenario_overrides(p: argparse.ArgumentParser) -> None:

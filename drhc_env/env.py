@@ -27,7 +27,7 @@ from drhc_env.network import (
     NoLoss,
     default_packet_bytes,
 )
-from drhc_env.scenarios import ScenarioConfig, load_scenario
+from drhc_env.scenarios import ScenarioConfig, apply_overrides, load_scenario, parse_scenario
 from drhc_env.scenarios.config import LossConfig
 from drhc_env.spaces import action_space, observation_space, project_shares
 from drhc_env.spec import AgentSpec
@@ -88,13 +88,12 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         max_cycles: int | None = None,
         **overrides: Any,
     ) -> None:
-        cfg = (
-            scenario
-            if isinstance(scenario, ScenarioConfig) and not overrides
-            else load_scenario(
-                scenario.name if isinstance(scenario, ScenarioConfig) else scenario, **overrides
-            )
-        )
+        if not isinstance(scenario, ScenarioConfig):
+            cfg = load_scenario(scenario, **overrides)
+        elif overrides:  # re-validate the config's own table, wherever it came from
+            cfg = parse_scenario(apply_overrides(scenario.raw, overrides), scenario.name)
+        else:
+            cfg = scenario
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
                 f"render_mode must be None or one of {self.metadata['render_modes']},"
@@ -442,7 +441,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
             fdelay = net.delay[self._obs_flink] * self._follower_exists
             acked = net.acked_ext[self._obs_pad_flink]
             acks = np.where(acked >= 0, k - acked, -1).astype(float)
-            age_total = (float(_total(ages * mask, None)), float(_total(mask, None)))
+            age_total = (float(_total(ages, None)), float(_total(mask, None)))
             if net.settle_step is not None and k == net.settle_step:
                 self._settled = (mask, ages, fdelay, acks)
                 self._settled_ages = age_total
@@ -488,13 +487,9 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         out: np.ndarray = self._receives @ e_link
         return out
 
-    def _link_error(self, x: np.ndarray) -> np.ndarray:
-        """‖x^i − x^j − r^{ij}‖²_S per link (the terms of eq. 4.9)."""
-        return _quadratic(x[self._recv] - x[self._send] - self._link_offset, self._S)
-
     def _formation_error(self, x: np.ndarray) -> float:
         """Σ_i E^i(t), eq. 4.9."""
-        return float(self._link_error(x).sum())
+        return float(_total(self._vehicle_error(x), None))
 
     def _lti_extrapolation(self) -> tuple[np.ndarray, np.ndarray]:
         ad, bd = self._stepper.ad, self._stepper.bd

@@ -14,12 +14,16 @@ def _mean(a: np.ndarray) -> float:
     return float(a.mean()) if a.size else float("nan")
 
 
-def pairwise_distances(log: EpisodeLog) -> np.ndarray:
-    """Distances (K + 1, n_pairs) in m between every vehicle pair i < j over time."""
-    p = log.states[: log.steps + 1][:, :, log.position_index]
-    iu, ju = np.triu_indices(p.shape[1], 1)
-    out: np.ndarray = np.linalg.norm(p[:, iu] - p[:, ju], axis=-1)
+def pair_distances(positions: np.ndarray) -> np.ndarray:
+    """Distances (T, n_pairs) in m between every vehicle pair i < j, from positions (T, N_v, 2)."""
+    iu, ju = np.triu_indices(positions.shape[1], 1)
+    out: np.ndarray = np.linalg.norm(positions[:, iu] - positions[:, ju], axis=-1)
     return out
+
+
+def pairwise_distances(log: EpisodeLog) -> np.ndarray:
+    """Distances (K + 1, n_pairs) in m between every vehicle pair i < j over the episode."""
+    return pair_distances(log.states[: log.steps + 1][:, :, log.position_index])
 
 
 def cooperation_cost(log: EpisodeLog) -> np.ndarray:

@@ -26,6 +26,8 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
+from drhc_env.metrics import pair_distances
+
 if TYPE_CHECKING:
     from drhc_env.env import FleetParallelEnv
     from drhc_env.runner import EpisodeResult
@@ -91,10 +93,7 @@ def formation_error(result: EpisodeResult, env: FleetParallelEnv) -> np.ndarray:
 
 def pairwise_distances(result: EpisodeResult, env: FleetParallelEnv) -> np.ndarray:
     """Distances (K + 1, n_pairs) in m between every vehicle pair i < j over time."""
-    p = positions(result, env)
-    iu, ju = np.triu_indices(p.shape[1], 1)
-    out: np.ndarray = np.linalg.norm(p[:, iu] - p[:, ju], axis=-1)
-    return out
+    return pair_distances(positions(result, env))
 
 
 def _edge_pairs(env: FleetParallelEnv) -> np.ndarray:

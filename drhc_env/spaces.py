@@ -9,11 +9,6 @@ from gymnasium import spaces
 
 from drhc_env.spec import AgentSpec
 
-OBS_KEYS = (
-    "state", "target", "leader_plans", "leader_ages", "leader_offsets", "leader_targets",
-    "leader_mask", "follower_delays", "ack_ages", "fault_flags", "time",
-)  # fmt: skip
-
 
 def observation_space(
     spec: AgentSpec, max_age: float, max_delay: float, knows_trajectory: bool

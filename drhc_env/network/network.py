@@ -105,13 +105,17 @@ class Network:
         self.force_general = force_general
         self._ones = np.ones(self.n_links, dtype=np.int64)
         self._lane_delay = int(settings.max_delay) + self._jitter
+        self._all_links = np.ones(self.n_links, dtype=bool)
+        # Both depend only on the configuration: decide once which fast paths apply.
+        self._ideal_acks = not self.faults.events and isinstance(self.ack_loss, NoLoss)
+        self._static = self._static_delays()
         self.reset(np.random.default_rng(0))
 
     def reset(self, rng: np.random.Generator) -> None:
         """Empty every queue and start a new episode drawing from ``rng``."""
         self.rng = rng
-        self.plans = MessageLane(self.n_links, self.settings.max_delay + self._jitter)
-        self.acks = MessageLane(self.n_links, self.settings.max_delay + self._jitter)
+        self.plans = MessageLane(self.n_links, self._lane_delay)
+        self.acks = MessageLane(self.n_links, self._lane_delay)
         size = self.plans.size
         self._ring = np.zeros((size, self.n_vehicles, *self.plan_shape))
         self._ack_value = np.full((size, self.n_links), NONE, dtype=np.int64)
@@ -121,9 +125,6 @@ class Network:
         self.acked_ext = np.full(self.n_links + 1, NONE, dtype=np.int64)
         self.acked_sent = self.acked_ext[: self.n_links]
         self._held_before = np.full(self.n_links, NONE, dtype=np.int64)
-        self._ideal_acks = not self.faults.events and isinstance(self.ack_loss, NoLoss)
-        self._static = self._static_delays()
-        self._all_links = np.ones(self.n_links, dtype=bool)
         self.settle_step: int | None = None
         """With fixed delays: the step from which plan ages and acknowledgments stay constant."""
         self.delay = np.ones(self.n_links, dtype=np.int64)
@@ -215,9 +216,10 @@ class Network:
         """
         if shares is not None:
             self.shares = np.array(shares, dtype=float)
+        slot = step % self.plans.size
+        self._ring[slot] = plans
+        self._ring_step[slot] = step
         if self._static is not None:
-            self._ring[step % self.plans.size] = plans
-            self._ring_step[step % self.plans.size] = step
             self.plans.counts["sent"] += self.n_links
             if step != self._last_sent + 1:
                 self._run_start = step  # first step of the current unbroken run of sends
@@ -235,8 +237,6 @@ class Network:
             )
         elif self.bandwidth_used.any():
             self.bandwidth_used = np.zeros(self.n_vehicles)
-        slot = step % self.plans.size
-        self._ring[slot] = plans
         self.plans.send(step, delay, self.loss.draw(self.rng), blocked)
         self.step_index = step
 
@@ -250,10 +250,7 @@ class Network:
             slots = self.plans.held_sent[idx] % self.plans.size
             self.held_plan[idx] = self._ring[slots, self.sender[idx]]
         if self._ideal_acks:
-            # No faults and lossless acks: every ack takes one step, so at k the sender has the
-            # acknowledgment of everything its follower held at k − 1.
-            self.acked_sent[:] = self._held_before
-            self._held_before[:] = self.plans.held_sent
+            self._ack_one_step()
             return changed
         # Acknowledge what arrived, over the reverse link (receiver's TX, sender's RX).
         ack_changed = self.acks.deliver(step)
@@ -295,9 +292,16 @@ class Network:
                 self.held_plan[idx] = self._ring[sent[idx] % self.plans.size, self.sender[idx]]
                 self.plans.held_sent[idx] = sent[idx]
             self.plans.counts["delivered"] += int(idx.size)
+        self._ack_one_step()
+        return changed
+
+    def _ack_one_step(self) -> None:
+        """Lossless acks without faults: at k the sender has the ack of what was held at k − 1.
+
+        Every acknowledgment then takes exactly one step over the reverse link.
+        """
         self.acked_sent[:] = self._held_before
         self._held_before[:] = self.plans.held_sent
-        return changed
 
     def _reverse_delays(self, step: int) -> tuple[np.ndarray, np.ndarray | None]:
         """Acknowledgment delays: healthy → 1 step; a faulty end → its backup rules."""

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pettingzoo
 import pytest
@@ -266,3 +268,15 @@ def test_observation_leader_slots_follow_spec(scenario: str) -> None:
                 np.testing.assert_array_equal(obs[a]["leader_plans"][s], actions[lead]["plan"])
             np.testing.assert_array_equal(obs[a]["leader_plans"][nl:], 0.0)
             assert obs[a]["time"][0] == pytest.approx(env.k * env.dt)
+
+
+def test_config_from_a_user_file_takes_overrides(tmp_path: Path) -> None:
+    """A ScenarioConfig loaded from the user's own TOML file keeps its table under overrides."""
+    src = Path(drhc_env.__file__).parent / "scenarios" / "data" / "formation_lti_3.toml"
+    path = tmp_path / "my_fleet.toml"
+    path.write_text(src.read_text().replace('name = "formation_lti_3"', 'name = "my_fleet"'))
+    cfg = drhc_env.load_scenario(path)
+    env = drhc_env.parallel_env(cfg, delay=7, duration=2.0)
+    assert env.config.name == "my_fleet"
+    assert env.config.network.delay == 7 and env.max_steps == 20
+    assert drhc_env.parallel_env(cfg).config is cfg  # no overrides: the config as given
