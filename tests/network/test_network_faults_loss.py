@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from newest_plan_model import NONE, assert_conserved
 
 import drhc_env
 from drhc_env.network import (
@@ -21,24 +22,12 @@ from drhc_env.network import (
     NoLoss,
 )
 
-NONE = -1
 PLAN_SHAPE = (3, 2)
 # vehicle 1 sends to 0, 2, 3 (N_f = 3); 0 sends to 1, 2 (N_f = 2); 2 and 3 send to 1 (N_f = 1)
 ARCS = np.array([[0, 1], [2, 1], [3, 1], [1, 0], [2, 0], [1, 2], [1, 3]])
 NV = 4
 V = 1  # the vehicle whose device fails
 START, END = 10, 50  # fault steps [START, END)
-
-
-def assert_conserved(stats: dict[str, int]) -> None:
-    assert stats["sent"] == (
-        stats["delivered"]
-        + stats["superseded"]
-        + stats["dropped_loss"]
-        + stats["dropped_fault"]
-        + stats["dropped_overdue"]
-        + stats["in_flight"]
-    ), stats
 
 
 def n_followers(arcs: np.ndarray, nv: int) -> np.ndarray:

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from newest_plan_model import NONE, NewestPlanModel, assert_conserved
 
 from drhc_env.network import (
     BernoulliLoss,
@@ -20,73 +21,6 @@ from drhc_env.network import (
     MessageLane,
     Network,
 )
-
-NONE = -1
-COUNTERS = (
-    "sent",
-    "delivered",
-    "superseded",
-    "dropped_loss",
-    "dropped_fault",
-    "dropped_overdue",
-)
-
-
-def conserved(c: dict[str, int], in_flight: int) -> bool:
-    return c["sent"] == (
-        c["delivered"]
-        + c["superseded"]
-        + c["dropped_loss"]
-        + c["dropped_fault"]
-        + c["dropped_overdue"]
-        + in_flight
-    )
-
-
-class LaneModel:
-    """Reference: per link, a list of pending (send step, arrival step) and the held send step."""
-
-    def __init__(self, n_links: int, max_delay: int) -> None:
-        self.max_delay = max_delay
-        self.pending: list[list[tuple[int, int]]] = [[] for _ in range(n_links)]
-        self.held = [NONE] * n_links
-        self.counts = dict.fromkeys(COUNTERS, 0)
-        self.resolved_superseded = 0
-
-    def send(self, step, delay, lost, blocked, active) -> None:
-        for li in range(len(self.held)):
-            if not active[li]:
-                continue
-            self.counts["sent"] += 1
-            if blocked[li]:
-                self.counts["dropped_fault"] += 1
-            elif lost[li]:
-                self.counts["dropped_loss"] += 1
-            elif delay[li] > self.max_delay:
-                self.counts["dropped_overdue"] += 1
-            else:
-                self.pending[li].append((step, step + int(delay[li])))
-
-    def deliver(self, step: int) -> np.ndarray:
-        changed = np.zeros(len(self.held), dtype=bool)
-        for li, pend in enumerate(self.pending):
-            arriving = [s for s, a in pend if a == step]
-            self.pending[li] = [(s, a) for s, a in pend if a != step]
-            if not arriving:
-                continue
-            newest = max(arriving)
-            if newest > self.held[li]:
-                self.held[li] = newest
-                self.counts["delivered"] += 1
-                self.counts["superseded"] += len(arriving) - 1
-                changed[li] = True
-            else:
-                self.counts["superseded"] += len(arriving)
-        return changed
-
-    @property
-    def in_flight(self) -> int:
-        return sum(len(p) for p in self.pending)
 
 
 @settings(deadline=None, max_examples=60)
@@ -104,7 +38,7 @@ def test_lane_matches_newest_message_model(
 ):
     rng = np.random.default_rng(seed)
     lane = MessageLane(n_links, max_delay)
-    ref = LaneModel(n_links, max_delay)
+    ref = NewestPlanModel(n_links, max_delay)
     sent_delay: dict[tuple[int, int], int] = {}
     # Run past the last send so that every message resolves.
     for k in range(steps + max_delay + 1):
@@ -123,7 +57,7 @@ def test_lane_matches_newest_message_model(
             ref.send(k, delay, lost, blocked, active)
             for li in range(n_links):
                 sent_delay[li, k] = int(delay[li])
-            assert conserved(lane.counts, lane.in_flight)
+            assert_conserved({**lane.counts, "in_flight": lane.in_flight})
         changed = lane.deliver(k + 1)
         want_changed = ref.deliver(k + 1)
         np.testing.assert_array_equal(changed, want_changed)
@@ -143,7 +77,7 @@ def test_lane_matches_newest_message_model(
         assert (
             lane.counts["superseded"] + lane.in_flight == ref.counts["superseded"] + ref.in_flight
         )
-        assert conserved(lane.counts, lane.in_flight)
+        assert_conserved({**lane.counts, "in_flight": lane.in_flight})
     assert lane.in_flight == 0 == ref.in_flight
     assert lane.counts == ref.counts
 
@@ -176,7 +110,7 @@ def test_messages_arriving_together_keep_only_the_newest():
     assert lane.held_sent.tolist() == [1]
     assert lane.counts["delivered"] == 1
     assert lane.counts["superseded"] == 1
-    assert conserved(lane.counts, lane.in_flight)
+    assert_conserved({**lane.counts, "in_flight": lane.in_flight})
 
 
 def test_nothing_held_before_the_first_arrival():
@@ -201,7 +135,7 @@ def test_delay_beyond_max_delay_is_dropped_as_overdue():
         lane.deliver(k)
     assert lane.held_sent.tolist() == [0, NONE, NONE]
     assert lane.counts["delivered"] == 1
-    assert conserved(lane.counts, lane.in_flight)
+    assert_conserved({**lane.counts, "in_flight": lane.in_flight})
 
 
 def test_a_blocked_and_lost_message_is_counted_once_as_a_fault_drop():
@@ -238,7 +172,7 @@ def test_lane_memory_is_bounded_over_10000_steps():
     assert lane.due.shape == shape == (7, 4)
     assert lane.due.nbytes == nbytes
     assert lane.held_sent.shape == (4,)
-    assert conserved(lane.counts, lane.in_flight)
+    assert_conserved({**lane.counts, "in_flight": lane.in_flight})
     assert lane.counts["sent"] == 40_000
     assert lane.counts["dropped_overdue"] > 0
 
@@ -297,7 +231,7 @@ def test_network_memory_is_flat_over_10000_steps(force_general, kind):
     stats = net.stats()
     assert stats["sent"] == 4 * 10_000
     assert stats["in_flight"] <= 4 * lane_size
-    assert conserved(stats, stats["in_flight"])
+    assert_conserved(stats)
     if kind != "fixed":
         assert stats["dropped_loss"] > 0
         assert stats["dropped_fault"] > 0

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from newest_plan_model import NONE, NewestPlanModel, assert_conserved
 
 import drhc_env
 from drhc_env.network import (
@@ -26,22 +27,8 @@ from drhc_env.network import (
 )
 from drhc_env.spaces import project_shares
 
-NONE = -1
 INF = 10**9
 PLAN_SHAPE = (3, 2)
-COUNTERS = ("sent", "delivered", "superseded", "dropped_loss", "dropped_fault", "dropped_overdue")
-
-
-def assert_conserved(stats: dict[str, int]) -> None:
-    assert stats["in_flight"] >= 0
-    assert stats["sent"] == (
-        stats["delivered"]
-        + stats["superseded"]
-        + stats["dropped_loss"]
-        + stats["dropped_fault"]
-        + stats["dropped_overdue"]
-        + stats["in_flight"]
-    ), stats
 
 
 class ScriptedLoss(LossModel):
@@ -120,51 +107,6 @@ def reference_delays(cfg: dict, arcs, slot, k: int, shares, events):
         else:
             delays.append(1 if cfg["delay"] is None else cfg["delay"])
     return np.array(delays, dtype=np.int64), np.array(blocked)
-
-
-class NewestPlanModel:
-    """Reference 'newest plan per link' with exact counters."""
-
-    def __init__(self, n_links: int, capacity: int) -> None:
-        self.capacity = capacity
-        self.pending: list[dict[int, list[int]]] = [{} for _ in range(n_links)]
-        self.held = [NONE] * n_links
-        self.held_delay = [0] * n_links
-        self.delay_of: dict[tuple[int, int], int] = {}
-        self.counts = dict.fromkeys(COUNTERS, 0)
-
-    def send(self, k, delay, lost, blocked):
-        for li in range(len(self.held)):
-            self.counts["sent"] += 1
-            if blocked[li]:
-                self.counts["dropped_fault"] += 1
-            elif lost[li]:
-                self.counts["dropped_loss"] += 1
-            elif delay[li] > self.capacity:
-                self.counts["dropped_overdue"] += 1
-            else:
-                self.pending[li].setdefault(k + int(delay[li]), []).append(k)
-                self.delay_of[li, k] = int(delay[li])
-
-    def deliver(self, k) -> np.ndarray:
-        changed = np.zeros(len(self.held), dtype=bool)
-        for li in range(len(self.held)):
-            arriving = self.pending[li].pop(k, [])
-            if not arriving:
-                continue
-            newest = max(arriving)
-            if newest > self.held[li]:
-                self.held[li] = newest
-                self.counts["delivered"] += 1
-                self.counts["superseded"] += len(arriving) - 1
-                changed[li] = True
-            else:
-                self.counts["superseded"] += len(arriving)
-        return changed
-
-    @property
-    def in_flight(self) -> int:
-        return sum(len(v) for p in self.pending for v in p.values())
 
 
 @st.composite
