@@ -178,6 +178,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self._has_faults = bool(cfg.faults)
         self._knows_trajectory = cfg.targets.knowledge == "trajectory"
         self._no_flags = np.zeros((nv, 1 + self._lmax))
+        self._ones_col = np.ones((nv, 1))
         self._divergence_bound = cfg.safety.divergence_bound
 
         self._specs = {a: self._make_spec(a) for a in self.possible_agents}
@@ -207,6 +208,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         )
         self._seed_seq = np.random.SeedSequence()
         self._renderer: Any = None
+        self._reusable_targets: TargetTrack | None = None
         self.log: EpisodeLog | None = None
         self.k = 0
 
@@ -252,9 +254,12 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
                 )
             self.X = x0.copy()
             positions = self.X[:, list(self.model.position_index)]
-        self._targets = TargetTrack(
-            cfg.targets, self.model, cfg.formation.slots, positions, self.dt
-        )
+        track = self._reusable_targets
+        if track is None or cfg.targets.mode == "antipodal":
+            track = TargetTrack(cfg.targets, self.model, cfg.formation.slots, positions, self.dt)
+            # Only antipodal targets depend on where the vehicles start; others are reused.
+            self._reusable_targets = None if cfg.targets.mode == "antipodal" else track
+        self._targets = track
         self.network.reset(np.random.default_rng(net_seq))
         self._settled: tuple[np.ndarray, ...] | None = None
         self._settled_ages: tuple[float, float] = (0.0, 0.0)
@@ -264,6 +269,8 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self._plans = np.zeros((self.n_vehicles, *self._plan_shape))
         self._u = np.zeros((self.n_vehicles, self.model.m))
         self._alloc_projected = 0
+        self._alloc_key: bytes | None = None  # the last full-fleet share request, as bytes
+        self._alloc_key_projected = 0
         obs = self._observations()
         self.log = EpisodeLog(self, self.max_steps)
         self.log.record_start(self.X, self._formation_error(self.X), self._age_total)
@@ -413,15 +420,23 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         if not rows:
             return
         full = len(rows) == self.n_vehicles
+        if full:
+            # Allocators change their shares rarely: the same request projects to the same shares.
+            key = alloc.tobytes()
+            if key == self._alloc_key:
+                self._alloc_projected += self._alloc_key_projected
+                return
         exists = self._follower_exists if full else self._follower_exists[rows]
         s, changed = project_shares(alloc if (full and self._uniform_followers) else alloc * exists)
-        if changed.any():
-            self._alloc_projected += int(np.count_nonzero(changed))
+        projected = int(np.count_nonzero(changed))
+        self._alloc_projected += projected
         if full:
             self._shares = s
+            self._alloc_key, self._alloc_key_projected = key, projected
         else:
             self._shares = self.network.shares.copy()
             self._shares[rows] = s
+            self._alloc_key = None
 
     def _observations(self, target: np.ndarray | None = None) -> dict[str, dict[str, np.ndarray]]:
         """Every agent's observation at step k (``target``: x^{c}(t_k), if already at hand)."""
@@ -432,7 +447,9 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         plans = net.held_plan_ext[self._obs_pad_link]
         if self._settled is not None and net.settle_step is not None and k > net.settle_step:
             # Fixed delays after the first plans and acks arrived: the bookkeeping is constant.
-            mask, ages, fdelay, acks = (a.copy() for a in self._settled)
+            settled = self._settled
+            mask, ages = settled[0].copy(), settled[1].copy()
+            fdelay, acks = settled[2].copy(), settled[3].copy()
             age_total = self._settled_ages
         else:
             sent = net.plans.held_ext[self._obs_pad_link]
@@ -457,7 +474,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         x = self.X.copy()
         offsets = self._obs_offsets.copy()
         leader_targets = target[self._obs_leader] * self._obs_has[:, :, None]
-        t = np.full((self.n_vehicles, 1), k * self.dt)
+        t = self._ones_col * (k * self.dt)
         self._age_total = age_total
         obs = {
             a: {

@@ -35,7 +35,7 @@ class EpisodeLog:
     def __init__(self, env: FleetParallelEnv, max_steps: int) -> None:
         nv, model = env.n_vehicles, env.model
         # Start small and grow by doubling, so a huge max_cycles costs nothing up front.
-        k, h = min(max_steps, 512), env.horizon_steps + 1
+        k, h = min(max_steps, 128), env.horizon_steps + 1
         self._env = env
         self.dt = env.dt
         self.collision_radius = env.config.safety.collision_radius

@@ -259,6 +259,27 @@ def test_alloc_projection_counts_only_bad_rows() -> None:
     np.testing.assert_allclose(env.network.shares[0], [0.5, 0.5])
 
 
+def test_alloc_repeated_request_after_partial_one_is_applied_again() -> None:
+    # A repeated full-fleet request reuses its projection; a partial request in between must not
+    # leave stale shares behind.
+    env = fresh("bandwidth_3")
+    acts = good_actions(env)
+    for a in acts:
+        acts[a]["alloc"] = np.array([0.75, 0.25])
+    env.step(acts)
+    partial = good_actions(env)
+    partial["vehicle_2"]["alloc"] = np.array([0.1, 0.9])
+    env.step(partial)
+    np.testing.assert_allclose(env.network.shares[1], [0.1, 0.9])
+    env.step(acts)
+    np.testing.assert_allclose(env.network.shares, np.tile([0.75, 0.25], (3, 1)))
+    acts["vehicle_1"]["alloc"] = np.array([2.0, 2.0])
+    env.step(acts)
+    env.step(acts)
+    assert env.network_stats()["alloc_projected"] == 2
+    np.testing.assert_allclose(env.network.shares[0], [0.5, 0.5])
+
+
 def test_alloc_in_u_mode_is_not_needed() -> None:
     env = fresh("bandwidth_3", action_mode="u")
     env.step({a: np.full(2, 5.0) for a in env.agents})
