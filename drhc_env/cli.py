@@ -20,6 +20,7 @@ from rich.text import Text
 
 import drhc_env
 from drhc_env.cli_run import cmd_run, jsonable, scenario_overrides
+from drhc_env.cli_sweep import add_sweep_parser
 from drhc_env.controller import BENCHMARK_GROUP, registered
 from drhc_env.scenarios import ScenarioError, list_scenarios, load_scenario
 
@@ -235,15 +236,16 @@ def _print_section(name: str, section: Any, console: Console) -> None:
     console.print(t)
 
 
-def _add_scenario_overrides(p: argparse.ArgumentParser) -> None:
-    """``--delay``, ``--fault`` and ``--duration`` (DESIGN §4)."""
-    p.add_argument(
-        "--delay",
-        type=int,
-        metavar="D",
-        help="every inter-vehicle link delivers with delay D steps for the whole episode"
-        " (D=1: delay-free); links of a faulty device follow the fault's delay",
-    )
+def _add_scenario_overrides(p: argparse.ArgumentParser, with_delay: bool = True) -> None:
+    """``--delay`` (unless ``with_delay`` is false), ``--fault`` and ``--duration`` (DESIGN §4)."""
+    if with_delay:
+        p.add_argument(
+            "--delay",
+            type=int,
+            metavar="D",
+            help="every inter-vehicle link delivers with delay D steps for the whole episode"
+            " (D=1: delay-free); links of a faulty device follow the fault's delay",
+        )
     p.add_argument(
         "--fault",
         action="append",
@@ -319,6 +321,7 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--json", action="store_true", help="print one JSON object")
     sh.set_defaults(func=cmd_show)
     _add_run_parser(sub)
+    add_sweep_parser(sub, _add_scenario_overrides)
     pf = sub.add_parser("perf", help="performance benchmark (DESIGN §7)")
     pf.add_argument("--json", action="store_true", help="print one JSON object")
     pf.add_argument("--seconds", type=float, default=1.5, help="wall time per measurement")

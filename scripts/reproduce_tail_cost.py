@@ -17,50 +17,28 @@ from __future__ import annotations
 import argparse
 import csv
 import os
-import time
 from pathlib import Path
 
 import numpy as np
 
-import drhc_env
+from drhc_env.sweep import delay_sweep
 
 CONTROLLERS = ("delayed_drhc", "zero_input_tail")
 
 
-def sweep(scenario: str, delays: list[int], seeds: list[int], duration: float | None) -> list[dict]:
-    rows = []
-    for d in delays:
-        for controller in CONTROLLERS:
-            for seed in seeds:
-                overrides = {"delay": d, "max_delay_steps": max(64, d + 1)}
-                if duration is not None:
-                    overrides["duration"] = duration
-                env = drhc_env.parallel_env(scenario, **overrides)
-                t0 = time.perf_counter()
-                s = drhc_env.rollout(env, controller, seed=seed).summary()
-                rows.append(
-                    {
-                        "scenario": scenario,
-                        "controller": controller,
-                        "delay": d,
-                        "seed": seed,
-                        "formation_error_mean": s["formation_error_mean"],
-                        "formation_error_max": s["formation_error_max"],
-                        "min_distance": s["min_distance"],
-                        "diverged": s["diverged"],
-                        "solver_failures": s["solver_failures"],
-                        "solve_ms_median": s["solve_ms_median"],
-                        "wall_s": time.perf_counter() - t0,
-                    }
-                )
-                r = rows[-1]
-                print(
-                    f"d={d:3d} {controller:16s} seed={seed} mean={r['formation_error_mean']:.4g}"
-                    f" max={r['formation_error_max']:.4g} diverged={r['diverged']}"
-                    f" failures={r['solver_failures']} ({r['wall_s']:.1f} s)",
-                    flush=True,
-                )
-    return rows
+def sweep(
+    scenario: str, delays: list[int], seeds: list[int], duration: float | None, jobs: int = 1
+) -> list[dict]:
+    def say(r: dict) -> None:
+        print(
+            f"d={r['delay']:3d} {r['controller']:16s} seed={r['seed']}"
+            f" mean={r['formation_error_mean']:.4g} max={r['formation_error_max']:.4g}"
+            f" diverged={r['diverged']} failures={r['solver_failures']}",
+            flush=True,
+        )
+
+    overrides = {} if duration is None else {"duration": duration}
+    return delay_sweep(scenario, CONTROLLERS, delays, seeds, overrides, jobs=jobs, progress=say)
 
 
 def plot(rows: list[dict], path: Path, scenario: str) -> None:
@@ -101,10 +79,11 @@ def main() -> None:
     p.add_argument("--seeds", default="0")
     p.add_argument("--duration", type=float, default=None, help="episode length, s")
     p.add_argument("--out", default="results")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes")
     args = p.parse_args()
     delays = [int(d) for d in args.delays.split(",")]
     seeds = [int(s) for s in args.seeds.split(",")]
-    rows = sweep(args.scenario, delays, seeds, args.duration)
+    rows = sweep(args.scenario, delays, seeds, args.duration, args.jobs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     csv_path = out / f"{args.scenario}_tail_cost.csv"
