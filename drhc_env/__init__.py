@@ -15,6 +15,7 @@ Example:
 
 from __future__ import annotations
 
+from drhc_env.allocator import Allocator, allocator_names, make_allocator
 from drhc_env.controller import (
     Controller,
     ControllerError,
@@ -38,6 +39,7 @@ register_scenarios()
 __all__ = [
     "MODELS",
     "AgentSpec",
+    "Allocator",
     "Controller",
     "ControllerError",
     "EpisodeResult",
@@ -47,11 +49,13 @@ __all__ = [
     "ScenarioError",
     "VehicleModel",
     "__version__",
+    "allocator_names",
     "controller_names",
     "env_id",
     "episode_metrics",
     "list_scenarios",
     "load_scenario",
+    "make_allocator",
     "make_controller",
     "make_model",
     "parallel_env",

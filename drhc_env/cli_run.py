@@ -40,7 +40,6 @@ LOWER_IS_BETTER = frozenset(
     }
 )
 """Metrics whose best value the compare table shows in bold."""
-ALLOCATOR_PENDING = "allocator support arrives with the bandwidth-allocation issue"
 Run = tuple[str, EpisodeResult, FleetParallelEnv]
 
 
@@ -82,11 +81,11 @@ def parse_settings(items: Sequence[str], controllers: Sequence[str]) -> dict[str
 
 
 def check_allocator(name: str | None) -> None:
-    """Validate ``--allocator``: it must be registered, and allocators are not wired in yet.
+    """Validate ``--allocator`` before any episode runs: it must be registered and load.
 
     Raises:
-        ControllerError: for an unknown allocator (the message lists the registered ones), and
-            for a registered one until the bandwidth-allocation issue lands.
+        ControllerError: for an unknown allocator (the message lists the registered ones) or
+            one that fails to load.
     """
     if name is None:
         return
@@ -97,7 +96,12 @@ def check_allocator(name: str | None) -> None:
             f"unknown allocator {name!r}; registered allocators: {names}"
             f" (plug-ins register under entry points {registry.ALLOCATOR_GROUP!r})"
         )
-    raise registry.ControllerError(f"--allocator {name}: {ALLOCATOR_PENDING}")
+    try:
+        known[name].load()
+    except Exception as e:
+        raise registry.ControllerError(
+            f"allocator {name!r} failed to load: {type(e).__name__}: {e}"
+        ) from None
 
 
 def check_controllers(settings: Mapping[str, Mapping[str, Any]]) -> None:
@@ -166,6 +170,7 @@ def run_episodes(
     settings: Mapping[str, Mapping[str, Any]],
     seed: int,
     on_step: Callable[[str], Callable[[int, int], None] | None] | None = None,
+    allocator: str | None = None,
 ) -> list[Run]:
     """Run one episode per controller, each in its own env built from ``cfg``, with ``seed``.
 
@@ -174,6 +179,7 @@ def run_episodes(
         settings: Controller name → its settings, in run order.
         seed: Episode seed (the same for every controller).
         on_step: ``name -> progress(step, total)`` callback factory (or ``None``).
+        allocator: Registered bandwidth allocator every vehicle uses (``None``: eq. 7.40).
 
     Returns:
         ``(name, result, env)`` per controller; ``result.controller`` is the registry name.
@@ -182,7 +188,7 @@ def run_episodes(
     for name, values in settings.items():
         env = FleetParallelEnv(cfg)
         progress = on_step(name) if on_step is not None else None
-        result = rollout(env, name, seed, progress, **values)
+        result = rollout(env, name, seed, progress, allocator, **values)
         result.controller = name
         runs.append((name, result, env))
     return runs
@@ -266,7 +272,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
     check_controllers(settings)
 
     if args.json:
-        runs = run_episodes(cfg, settings, args.seed)
+        runs = run_episodes(cfg, settings, args.seed, allocator=args.allocator)
     else:
         err = Console(stderr=True)
         columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -277,7 +283,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
                 task = bar.add_task(name, total=cfg.timing.episode_steps)
                 return lambda k, total: bar.update(task, completed=k, total=total)
 
-            runs = run_episodes(cfg, settings, args.seed, on_step)
+            runs = run_episodes(cfg, settings, args.seed, on_step, args.allocator)
 
     if args.json:
         summaries = [jsonable(r.summary()) for _, r, _ in runs]

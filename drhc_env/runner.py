@@ -9,11 +9,13 @@ from typing import Any
 
 import numpy as np
 
+from drhc_env.allocator import make_allocator
 from drhc_env.controller import make_controller
 from drhc_env.env import FleetParallelEnv
 from drhc_env.metrics import episode_metrics
 
 Policies = Mapping[str, Any] | Callable[[str], Any] | str
+Allocators = Mapping[str, Any] | Callable[[str], Any] | str | None
 
 
 @dataclass
@@ -33,6 +35,10 @@ class EpisodeResult:
         solver_failures: Fallbacks to the shifted plan, summed over vehicles.
         network: Message counters of the network.
         extra: Controller-specific counters (summed over vehicles).
+        allocator: Allocator name (``None``: the env's default split, eq. 7.40).
+        link_delays: (K, n_links) delay in steps each step's message travelled with, per link
+            in ``env.graph.arc_array()`` order (follower, leader).
+        alloc_ms: (K, N_v) wall-clock time of each ``allocate`` call in ms (empty without one).
     """
 
     scenario: str
@@ -47,6 +53,9 @@ class EpisodeResult:
     solver_failures: int
     network: dict[str, int]
     extra: dict[str, float] = field(default_factory=dict)
+    allocator: str | None = None
+    link_delays: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    alloc_ms: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
 
     def summary(self) -> dict[str, Any]:
         """The flat record ``drhc-bench run --json`` prints (every DESIGN §4 key)."""
@@ -62,6 +71,13 @@ class EpisodeResult:
             "messages": self.network,
         }
         out.update(self.extra)
+        out["allocator"] = self.allocator
+        d = self.link_delays
+        out["link_delay_mean"] = float(d.mean()) if d.size else 0.0
+        out["link_delay_min"] = int(d.min()) if d.size else 0
+        out["link_delay_max"] = int(d.max()) if d.size else 0
+        if self.alloc_ms.size:
+            out["alloc_ms_median"] = float(np.median(self.alloc_ms))
         return out
 
 
@@ -90,11 +106,42 @@ def make_policies(
     return out
 
 
+def make_allocators(env: FleetParallelEnv, allocators: Allocators, seed: int) -> dict[str, Any]:
+    """Resolve ``allocators`` into one reset allocator per agent (``{}`` for ``None``).
+
+    ``allocators`` is a registered name, a factory ``agent -> allocator`` or a mapping.
+    """
+    if allocators is None:
+        return {}
+    if env.action_mode != "plan":
+        raise ValueError(
+            f"allocators need action_mode='plan' (they split the bandwidth the plans travel"
+            f" with); this env has action_mode={env.action_mode!r}"
+        )
+    if isinstance(allocators, str):
+        name = allocators
+        return {
+            a: make_allocator(name, env.agent_spec(a), seed + i)
+            for i, a in enumerate(env.possible_agents)
+        }
+    if callable(allocators) and not isinstance(allocators, Mapping):
+        out = {a: allocators(a) for a in env.possible_agents}
+    else:
+        out = dict(allocators)
+        missing = [a for a in env.possible_agents if a not in out]
+        if missing:
+            raise ValueError(f"allocators missing for agent(s) {missing}")
+    for i, a in enumerate(env.possible_agents):
+        out[a].reset(env.agent_spec(a), seed + i)
+    return out
+
+
 def rollout(
     env: FleetParallelEnv,
     policies: Policies,
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
+    allocators: Allocators = None,
     **settings: Any,
 ) -> EpisodeResult:
     """Run one closed-loop episode.
@@ -108,15 +155,22 @@ def rollout(
             factory ``agent -> controller`` or a mapping ``agent -> controller``.
         seed: Episode seed; controller i is reset with ``seed + i``.
         progress: Called as ``progress(step, total)`` after each step.
+        allocators: Bandwidth allocators (thesis Ch. 7): ``None`` (the env's equal split), a
+            registered name, a factory ``agent -> allocator`` or a mapping. Each step the
+            runner puts ``allocator.allocate(obs[a], action["plan"])`` into ``action["alloc"]``;
+            allocator i is reset with ``seed + i``.
         **settings: Controller settings when ``policies`` is a name.
     """
     obs, _ = env.reset(seed=seed)
     ctrls = make_policies(env, policies, seed, **settings)
+    allocs = make_allocators(env, allocators, seed)
     for c in ctrls.values():
         if hasattr(c, "bind_env"):
             c.bind_env(env)
     total = env.max_steps
     solve = np.full((total, env.n_vehicles), np.nan)
+    alloc_ms = np.full((total, env.n_vehicles), np.nan) if allocs else np.zeros((0, 0))
+    delays = np.zeros((total, env.network.n_links), dtype=np.int64)
     clock = time.perf_counter
     k = 0
     while env.agents:
@@ -125,7 +179,13 @@ def rollout(
             t0 = clock()
             actions[a] = ctrls[a].act(obs[a])
             solve[k, i] = (clock() - t0) * 1e3
+            if allocs:
+                t0 = clock()
+                shares = allocs[a].allocate(obs[a], actions[a]["plan"])
+                actions[a] = {**actions[a], "alloc": shares}
+                alloc_ms[k, i] = (clock() - t0) * 1e3
         obs, *_ = env.step(actions)
+        delays[k] = env.network.delay
         k += 1
         if progress is not None:
             progress(k, total)
@@ -135,6 +195,10 @@ def rollout(
     for c in ctrls.values():
         for key, value in getattr(c, "counters", dict)().items():
             extra[key] = extra.get(key, 0.0) + value
+    for al in allocs.values():
+        for key, value in getattr(al, "counters", dict)().items():
+            extra[key] = extra.get(key, 0.0) + value
+    alloc_names = {getattr(al, "name", type(al).__name__) for al in allocs.values()}
     names = (
         {policies}
         if isinstance(policies, str)
@@ -153,4 +217,7 @@ def rollout(
         solver_failures=int(sum(getattr(c, "solver_failures", 0) for c in ctrls.values())),
         network=env.network_stats(),
         extra=extra,
+        allocator=(alloc_names.pop() if len(alloc_names) == 1 else "mixed") if allocs else None,
+        link_delays=delays[:k],
+        alloc_ms=alloc_ms[:k],
     )

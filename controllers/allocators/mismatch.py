@@ -1,0 +1,189 @@
+"""``mismatch``: Algorithm 7.1, bandwidth allocation by the mismatch cost bound (thesis §7.1–7.2).
+
+Per step k, vehicle i (Alg. 7.1 step 3):
+
+a. finds, with its :class:`~controllers.allocators.bookkeeping.DelayBook`, the age d_ij of the
+   plan x^{i,i}_{t_{k−d_ij}} each follower j is using now;
+b. measures the mismatch ε^{i,j}(t) = x^{i,i}_{t_k}(t) − x^{i,i}_{t_{k−d_ij}}(t) at t_k and
+   t_{k+1} and reduces it to one vector ε̄ (Remark 7.1, eq. 7.34);
+c. solves Problem 7.1 (eq. 7.43) for the integer delays σ_ij that minimize the summed bound of
+   Theorem 7.1, Σ_j ε̄_j′ W_j(σ_j) ε̄_j, subject to Σ_j K/(δ σ_ij) ≤ B (7.37);
+d. returns the shares B_ij / B = K / (δ σ_ij B) (eq. 7.39), so the plan it broadcasts this step
+   reaches follower j after exactly σ_ij steps.
+
+Step 1 (initialization) and any step at which a follower holds none of my plans yet use the
+equal split of eq. 7.40.
+
+Eq. 7.34 is printed as ε̄ = (ε(t_{k+1}) − ε(t_k)) / 2. Read literally, that is half the change of
+the mismatch over the step, which vanishes for a constant mismatch; the remark calls it an
+approximation of the mismatch "for interval [t_k, t_{k+1}]", i.e. a constant standing in for
+ε(·) there, so the default is the trapezoidal mean (ε(t_k) + ε(t_{k+1})) / 2
+(``mismatch_estimate="mean"``); ``"as_printed"`` uses the printed formula.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from controllers.allocators.bookkeeping import DelayBook
+from controllers.allocators.bound import FollowerModel, MismatchBound, printed_bound_matrices
+from controllers.allocators.equal import equal_shares
+from controllers.allocators.problem71 import shares_for_delays, solve_problem71
+from controllers.terminal import lyapunov_terminal_penalty
+from drhc_env.controller import settings_from
+from drhc_env.spec import AgentSpec
+
+_W_LIMIT = 1e250  # W(σ) beyond this would overflow in ε̄′Wε̄: such delays are not offered
+
+
+@dataclass(frozen=True)
+class MismatchSettings:
+    """Settings of the ``mismatch`` allocator.
+
+    Attributes:
+        max_delay: Largest delay σ (steps) Problem 7.1 may assign; 0 = max(N, 2 × the delay of
+            the equal split). Keep it within the scenario's ``network.max_delay_steps``, beyond
+            which the network drops messages as overdue.
+        mismatch_estimate: ``"mean"`` (ε(t_k) + ε(t_{k+1}))/2 or ``"as_printed"``
+            (ε(t_{k+1}) − ε(t_k))/2 for ε̄ of eq. 7.34.
+        follower_leaders: N_l^j of every follower; 0 = as many as this vehicle has (the fleet is
+            homogeneous; exact for the undirected triangle).
+        propagation: ``"exact"`` — Δx, Δu are the halves of e^{τĀ} M Δȳ (eqs. 7.26–7.30);
+            ``"as_printed"`` — the block-wise exponentials of eqs. 7.14–7.15 as printed (see
+            :mod:`controllers.allocators.bound`).
+    """
+
+    max_delay: int = 0
+    mismatch_estimate: Literal["mean", "as_printed"] = "mean"
+    follower_leaders: int = 0
+    propagation: Literal["exact", "as_printed"] = "exact"
+
+    def __post_init__(self) -> None:
+        if self.max_delay < 0:
+            raise ValueError(f"max_delay must be >= 0 (0: automatic), got {self.max_delay}")
+        if self.follower_leaders < 0:
+            raise ValueError(
+                f"follower_leaders must be >= 0 (0: automatic), got {self.follower_leaders}"
+            )
+
+
+class MismatchAllocator:
+    """Alg. 7.1: more bandwidth to the follower whose mismatch bound (Thm 7.1) is larger.
+
+    Args:
+        **settings: Fields of :class:`MismatchSettings` (unknown keys raise).
+
+    Attributes:
+        delays: σ_ij chosen at the last step (the equal split's delays before the first
+            allocation).
+        eps_bar: ε̄ per follower at the last step, (F, n).
+    """
+
+    name = "mismatch"
+
+    def __init__(self, **settings: Any) -> None:
+        self.settings = settings_from(MismatchSettings, settings, self.name)
+        self._spec: AgentSpec | None = None
+
+    def reset(self, spec: AgentSpec, seed: int | None = None) -> None:
+        """Precompute W(σ) for every candidate delay (Theorem 7.1) and clear the buffer."""
+        st = self.settings
+        self._spec = spec
+        n_f = len(spec.followers)
+        self.n_followers = n_f
+        dt, k_bytes, band = spec.dt, spec.packet_bytes, spec.bandwidth
+        self._packets = np.full(n_f, k_bytes)
+        self._equal = equal_shares(spec)
+        lo = max(1, math.ceil(k_bytes / (dt * band) - 1e-9))  # the whole of B for one follower
+        equal_delay = max(1, math.ceil(n_f * k_bytes / (band * dt) - 1e-9))  # eq. 7.40
+        hi = st.max_delay or max(spec.horizon_steps, 2 * equal_delay)
+        self.equal_delays = tuple([equal_delay] * n_f)
+        self.delays: tuple[int, ...] = self.equal_delays
+        self.eps_bar = np.zeros((n_f, spec.model.n))
+        self.book = DelayBook(n_f)
+        self.reallocations = 0
+        self.calls = 0
+        if n_f == 0:
+            self._bound = None
+            self._candidates = range(lo, lo + 1)
+            return
+        model = spec.model
+        a, b = model.linearize(np.zeros(model.n), np.zeros(model.m))
+        n_lead = st.follower_leaders or len(spec.leaders)
+        p = spec.P
+        if p is None:
+            try:
+                p = lyapunov_terminal_penalty(a, b, spec.Q, spec.R, spec.S, n_lead)[0]
+            except (ValueError, np.linalg.LinAlgError):  # not stabilizable: no terminal term
+                p = np.zeros((model.n, model.n))
+        follower = FollowerModel(a, b, spec.Q, spec.R, spec.S, p, n_lead, dt, spec.horizon)
+        delays = range(lo, max(hi, lo) + 1)
+        bound = MismatchBound(follower, delays)
+        mats = bound.matrices
+        if st.propagation == "as_printed":
+            mats = printed_bound_matrices(follower, delays)
+        ok = [bool(np.all(np.abs(w) < _W_LIMIT)) for w in mats]
+        last = len(ok) if all(ok) else max(ok.index(False), 1)
+        self._candidates = range(lo, lo + last)
+        self._bound = bound
+        self._w = mats[:last]
+        # The budget must admit every follower at the largest delay offered.
+        if n_f * k_bytes / (dt * (lo + last - 1)) > band * (1 + 1e-12):
+            need = math.ceil(n_f * k_bytes / (dt * band))
+            raise ValueError(
+                f"mismatch: max_delay={lo + last - 1} steps cannot serve {n_f} followers with"
+                f" K={k_bytes:g} B and B={band:g} B/s; it must be at least {need}"
+            )
+
+    def allocate(self, obs: Mapping[str, np.ndarray], plan: np.ndarray) -> np.ndarray:
+        """Alg. 7.1 step 3: the shares for the plan broadcast this step."""
+        spec = self._spec
+        if spec is None:
+            raise RuntimeError("mismatch: call reset(spec) before allocate()")
+        self.calls += 1
+        n_f = self.n_followers
+        k = round(float(obs["time"][0]) / spec.dt)
+        if k > 0:  # the message sent at k − 1 travels with the delays the env reports now
+            self.book.record(k - 1, np.asarray(obs["follower_delays"])[:n_f])
+        self.book.remember_plan(k, np.array(plan, dtype=float))
+        if n_f == 0:
+            return self._equal.copy()
+        held = self.book.held_step(k)
+        if any(s is None for s in held):
+            self.delays = self.equal_delays
+            return self._equal.copy()
+        costs = np.empty((n_f, len(self._candidates)))
+        for j, s in enumerate(held):
+            assert s is not None
+            self.eps_bar[j] = eps = self._mismatch(plan, self.book.plans[s], k - s)
+            costs[j] = np.einsum("i,sij,j->s", eps, self._w, eps)
+        choice = solve_problem71(costs, self._candidates, self._packets, spec.dt, spec.bandwidth)
+        self.delays = choice.delays
+        self.reallocations += int(choice.delays != self.equal_delays)
+        out = np.zeros_like(self._equal)
+        out[:n_f] = shares_for_delays(choice.delays, self._packets, spec.dt, spec.bandwidth)
+        return out
+
+    def counters(self) -> dict[str, float]:
+        """Per-episode counters: steps whose delays differ from the equal split's."""
+        return {"alloc_reallocations": float(self.reallocations)}
+
+    def _mismatch(self, plan: np.ndarray, old: np.ndarray, age: int) -> np.ndarray:
+        """ε̄ (eq. 7.34) between my plan now and the one sent ``age`` steps ago.
+
+        Sample h of a plan sent at t_s is the prediction for t_s + hδ, so the old plan's
+        prediction for t_k is its sample ``age``; past its end, its last sample stands in.
+        """
+        last = old.shape[0] - 1
+        e0 = plan[0] - old[min(age, last)]
+        e1 = plan[min(1, last)] - old[min(age + 1, last)]
+        if self.settings.mismatch_estimate == "mean":
+            out: np.ndarray = 0.5 * (e0 + e1)
+        else:
+            out = 0.5 * (e1 - e0)
+        return out

@@ -1,0 +1,147 @@
+"""Problem 7.1 (eq. 7.43): integer delays that minimize the summed cost bound under 7.37.
+
+    min_{σ_j ∈ {σ_lo, …, σ_hi}}  Σ_j c_j(σ_j)   subject to   Σ_j K_j / (δ σ_j) ≤ B
+
+c_j(σ) is the bound of Theorem 7.1 for follower j (any non-negative table works; nothing assumes
+it grows with σ). The solver is an exact depth-first branch and bound: followers are fixed one at
+a time, a branch is cut when its cost plus the cheapest completion cannot beat the incumbent, or
+when even the slowest delays of the remaining followers would exceed the budget. Ties (equal
+cost within a relative 1e-12) go to the smaller largest delay, then to the smaller total delay,
+so with no mismatch at all the equal split of eq. 7.40 is chosen.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_REL_TIE = 1e-12
+_BUDGET_TOL = 1e-12  # far below the network's rounding slack (1e-9 of a step)
+
+
+@dataclass(frozen=True)
+class DelayChoice:
+    """A solution of Problem 7.1.
+
+    Attributes:
+        delays: σ_j per follower in steps.
+        cost: Σ_j c_j(σ_j).
+        load: Σ_j K_j / (δ σ_j B), the fraction of the bandwidth used (≤ 1).
+    """
+
+    delays: tuple[int, ...]
+    cost: float
+    load: float
+
+
+def bandwidth_load(
+    delays: np.ndarray | tuple[int, ...], packet_bytes: np.ndarray, dt: float, bandwidth: float
+) -> float:
+    """Σ_j K_j / (δ σ_j) / B: the left side of 7.37 over B (feasible when ≤ 1)."""
+    d = np.asarray(delays, dtype=float)
+    return float(np.sum(np.asarray(packet_bytes, dtype=float) / (dt * d)) / bandwidth)
+
+
+def _better(key: tuple[float, int, int], best: tuple[float, int, int] | None) -> bool:
+    if best is None:
+        return True
+    cost, best_cost = key[0], best[0]
+    tol = _REL_TIE * max(abs(cost), abs(best_cost))
+    if cost < best_cost - tol:
+        return True
+    if cost > best_cost + tol:
+        return False
+    return key[1:] < best[1:]
+
+
+def solve_problem71(
+    costs: np.ndarray,
+    delays: range,
+    packet_bytes: np.ndarray,
+    dt: float,
+    bandwidth: float,
+) -> DelayChoice:
+    """Solve Problem 7.1 exactly.
+
+    Args:
+        costs: c_j(σ) as an array (F, len(delays)): row j, column σ − delays.start.
+        delays: Candidate delays σ in steps (a ``range`` of integers ≥ 1).
+        packet_bytes: K_j in bytes per follower (F,).
+        dt: Sampling time δ in s.
+        bandwidth: B in bytes/s.
+
+    Returns:
+        The optimal delays (ties broken as described in the module docstring).
+
+    Raises:
+        ValueError: if the shapes disagree, a cost is negative or non-finite, or no choice of
+            delays fits the budget (even the largest delay for every follower).
+    """
+    c = np.asarray(costs, dtype=float)
+    k = np.asarray(packet_bytes, dtype=float)
+    sig = np.array(list(delays), dtype=float)
+    n_f = len(k)
+    if c.shape != (n_f, len(sig)):
+        raise ValueError(
+            f"costs: expected shape ({n_f}, {len(sig)}) (followers, candidate delays),"
+            f" got {c.shape}"
+        )
+    if n_f == 0:
+        return DelayChoice((), 0.0, 0.0)
+    if not np.all(np.isfinite(c)) or np.any(c < 0):
+        raise ValueError(f"costs: must be finite and >= 0, got {c.tolist()}")
+    if len(sig) == 0 or sig[0] < 1:
+        raise ValueError(f"delays: expected integers >= 1, got {delays}")
+    # load[j, s]: fraction of B follower j takes at candidate s.
+    load = k[:, None] / (dt * sig[None, :]) / bandwidth
+    min_load_rest = np.concatenate([np.cumsum(load[::-1, -1])[::-1], [0.0]])
+    if min_load_rest[0] > 1.0 + _BUDGET_TOL:
+        raise ValueError(
+            f"Problem 7.1 infeasible: even delays of {int(sig[-1])} steps for all {n_f}"
+            f" followers need {min_load_rest[0] * bandwidth:.6g} bytes/s > B = {bandwidth:g}"
+        )
+    min_cost_rest = np.concatenate([np.cumsum(c[::-1].min(axis=1))[::-1], [0.0]])
+    order = [np.argsort(row, kind="stable") for row in c]  # cheapest candidates first
+    best: tuple[float, int, int] | None = None
+    best_pick: list[int] = []
+    pick = [0] * n_f
+
+    def search(j: int, cost: float, used: float, dmax: int, dsum: int) -> None:
+        nonlocal best, best_pick
+        if j == n_f:
+            key = (cost, dmax, dsum)
+            if _better(key, best):
+                best, best_pick = key, pick.copy()
+            return
+        for s in order[j]:
+            cj = cost + c[j, s]
+            if best is not None and cj + min_cost_rest[j + 1] > best[0] * (1 + _REL_TIE) + 1e-300:
+                break  # candidates are sorted by cost: the rest of this row is no better
+            u = used + load[j, s]
+            if u + min_load_rest[j + 1] > 1.0 + _BUDGET_TOL:
+                continue
+            pick[j] = int(s)
+            d = int(sig[s])
+            search(j + 1, cj, u, max(dmax, d), dsum + d)
+
+    search(0, 0.0, 0.0, 0, 0)
+    assert best is not None  # the all-largest choice is feasible
+    chosen = tuple(int(sig[s]) for s in best_pick)
+    return DelayChoice(chosen, best[0], bandwidth_load(chosen, k, dt, bandwidth))
+
+
+def shares_for_delays(
+    delays: tuple[int, ...], packet_bytes: np.ndarray, dt: float, bandwidth: float
+) -> np.ndarray:
+    """Shares s_j = B_ij / B with B_ij = K_j / (δ σ_j) (Alg. 7.1 step 3.d, eq. 7.39).
+
+    The network then delivers with ⌈K_j / (s_j B δ)⌉ = σ_j steps. Rows that exceed 1 by rounding
+    are scaled back onto the budget.
+    """
+    s = np.asarray(packet_bytes, dtype=float) / (dt * np.asarray(delays, dtype=float)) / bandwidth
+    total = float(s.sum())
+    if total > 1.0:
+        s = s / total
+    out: np.ndarray = s
+    return out
