@@ -18,8 +18,8 @@ class ActionReader:
     """Validates ``{agent: action}`` for :class:`~drhc_env.env.FleetParallelEnv`.
 
     A plan action is ``{"u": (m,), "plan": (N+1, n), "alloc": (F,) optional}``; a ``"u"``-mode
-    action is the input alone. NaN/inf or wrong shapes raise ``ValueError`` naming the agent, the
-    field and the expected shape. Nothing is returned until the whole fleet's actions are valid.
+    action is the input alone. NaN/inf in u or plan, or wrong shapes, raise ``ValueError`` naming
+    the agent, the field and the expected shape (NaN/inf shares are projected by the env). Nothing is returned until the whole fleet's actions are valid.
 
     Args:
         agents: All agent names, in vehicle order.
@@ -122,14 +122,17 @@ class ActionReader:
     def _check_finite(
         self, u: np.ndarray, plans: np.ndarray | None, alloc: np.ndarray, rows: list[int]
     ) -> None:
-        """One finiteness check for the fleet; name the culprit only when it fails."""
-        total = _total(u, None) + _total(alloc, None)
+        """One finiteness check of u and plans; name the culprit only when it fails.
+
+        Non-finite shares are not an error: the env projects them (eq. 7.40 split) and counts it.
+        """
+        total = _total(u, None)
         if plans is not None:
             total += _total(plans, None)
         if math.isfinite(total):  # non-finite if any term is (or if the sum overflows)
             return
         every = list(range(len(self.agents)))
-        for field, arr, owners in (("u", u, every), ("plan", plans, every), ("alloc", alloc, rows)):
+        for field, arr, owners in (("u", u, every), ("plan", plans, every)):
             if arr is None or arr.size == 0:
                 continue
             bad = np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1))

@@ -68,9 +68,10 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         max_cycles: Truncate after this many steps (default: the scenario duration).
         **overrides: Scenario overrides (see :data:`drhc_env.scenarios.OVERRIDES`).
 
-    Out-of-range inputs are saturated to U (the actuator's physical behaviour); NaN/inf values
-    or wrong shapes raise ``ValueError`` naming the agent. Bandwidth shares are projected onto
-    {s ≥ 0, Σ s ≤ 1}; ``network_stats()["alloc_projected"]`` counts how often.
+    Out-of-range inputs are saturated to U (the actuator's physical behaviour); NaN/inf in u or
+    plan, or wrong shapes, raise ``ValueError`` naming the agent. Bandwidth shares are projected
+    onto {s ≥ 0, Σ s ≤ 1} (a NaN/inf row becomes the equal split of eq. 7.40);
+    ``network_stats()["alloc_projected"]`` counts how often.
     """
 
     metadata: ClassVar[dict[str, Any]] = {
@@ -408,13 +409,18 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self._set_shares(alloc, rows)
 
     def _set_shares(self, alloc: np.ndarray, rows: list[int]) -> None:
-        """Turn requested shares into feasible ones (clip at 0, scale rows down to sum 1)."""
+        """Turn requested shares into feasible ones (clip at 0, scale rows down to sum 1).
+
+        A row with NaN/inf gets the equal split (eq. 7.40). Every changed row is counted.
+        """
         self._shares_given = bool(rows)
         if not rows:
             return
         full = len(rows) == self.n_vehicles
         exists = self._follower_exists if full else self._follower_exists[rows]
-        s, changed = project_shares(alloc if (full and self._uniform_followers) else alloc * exists)
+        equal = self.network.equal_shares if full else self.network.equal_shares[rows]
+        requested = alloc if (full and self._uniform_followers) else np.where(exists > 0, alloc, 0)
+        s, changed = project_shares(requested, equal)
         if changed.any():
             self._alloc_projected += int(np.count_nonzero(changed))
         if full:

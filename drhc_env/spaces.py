@@ -71,18 +71,30 @@ def action_space(spec: AgentSpec, plan_actions: bool) -> spaces.Space[object]:
     )
 
 
-def project_shares(shares: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def project_shares(
+    shares: np.ndarray, fallback: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Map each row of requested bandwidth shares into {s ≥ 0, Σ s ≤ 1} (so Σ_j B_ij ≤ B, 7.37).
 
     Negative entries become 0; a row that then sums to more than 1 is scaled down to sum 1
-    (radial projection: the requested proportions are kept). Feasible rows pass unchanged.
+    (radial projection: the requested proportions are kept). A row with a NaN or ±inf entry
+    has no proportions to keep: it is replaced by its ``fallback`` row (the env passes the
+    equal split of eq. 7.40; default 0). Feasible rows pass unchanged.
 
     Args:
         shares: Array (..., F) of requested shares.
+        fallback: Feasible rows (same shape as ``shares``) for non-finite rows, or ``None``.
 
     Returns:
         The feasible shares and, per row, whether anything was changed.
     """
+    finite = np.isfinite(np.add.reduce(shares, axis=-1))  # NaN/inf anywhere makes the sum so
+    if not finite.all():
+        finite &= np.isfinite(shares).all(axis=-1)  # (an overflowing sum of finite values)
+        repl = np.zeros_like(shares) if fallback is None else np.asarray(fallback, dtype=float)
+        s, changed = project_shares(np.where(finite[..., None], shares, 0.0))
+        s = np.where(finite[..., None], s, repl)
+        return s, changed | ~finite
     s = np.maximum(shares, 0.0)
     total = np.add.reduce(s, axis=-1)  # (plain ufunc reductions: no .sum() wrapper overhead)
     over = total > 1.0

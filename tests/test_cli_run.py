@@ -241,13 +241,19 @@ def test_unknown_allocator_exits_2(capsys: pytest.CaptureFixture[str]) -> None:
     assert "registered allocators: none" in err
 
 
-def test_registered_allocator_not_supported_yet(
+def test_allocator_that_fails_to_load_exits_2(
     capsys: pytest.CaptureFixture[str], fake_registry: dict[str, dict[str, _EntryPoint]]
 ) -> None:
-    fake_registry[registry.ALLOCATOR_GROUP]["equal"] = _EntryPoint("equal", object)
-    code, _, err = _run(capsys, *BASE, "-c", "fake", "--allocator", "equal")
+    class Broken:
+        name = "broken"
+
+        def load(self) -> Any:
+            raise ImportError("no such module")
+
+    fake_registry[registry.ALLOCATOR_GROUP]["broken"] = Broken()  # type: ignore[assignment]
+    code, _, err = _run(capsys, *BASE, "-c", "fake", "--allocator", "broken")
     assert code == 2
-    assert "bandwidth-allocation issue" in err
+    assert "allocator 'broken' failed to load" in err
 
 
 @pytest.mark.usefixtures("fake_registry")

@@ -35,7 +35,7 @@ from controllers.allocators.bound import FollowerModel, MismatchBound, printed_b
 from controllers.allocators.equal import equal_shares
 from controllers.allocators.problem71 import shares_for_delays, solve_problem71
 from controllers.terminal import lyapunov_terminal_penalty
-from drhc_env.controller import settings_from
+from drhc_env.controller import ControllerError, settings_from
 from drhc_env.spec import AgentSpec
 
 _W_LIMIT = 1e250  # W(σ) beyond this would overflow in ε̄′Wε̄: such delays are not offered
@@ -135,7 +135,7 @@ class MismatchAllocator:
         # The budget must admit every follower at the largest delay offered.
         if n_f * k_bytes / (dt * (lo + last - 1)) > band * (1 + 1e-12):
             need = math.ceil(n_f * k_bytes / (dt * band))
-            raise ValueError(
+            raise ControllerError(
                 f"mismatch: max_delay={lo + last - 1} steps cannot serve {n_f} followers with"
                 f" K={k_bytes:g} B and B={band:g} B/s; it must be at least {need}"
             )

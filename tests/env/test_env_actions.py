@@ -61,14 +61,6 @@ def _inf_plan(acts: dict[str, Any], a: str) -> None:
     acts[a]["plan"][0, 0] = np.inf
 
 
-def _nan_alloc(acts: dict[str, Any], a: str) -> None:
-    acts[a]["alloc"] = np.array([np.nan, 0.5])
-
-
-def _inf_alloc(acts: dict[str, Any], a: str) -> None:
-    acts[a]["alloc"] = np.array([0.5, np.inf])
-
-
 def _u_shape(acts: dict[str, Any], a: str) -> None:
     acts[a]["u"] = np.zeros(3)
 
@@ -110,7 +102,7 @@ def _missing_agent(acts: dict[str, Any], a: str) -> None:
 
 
 BAD = [
-    _nan_u, _inf_u, _nan_plan, _inf_plan, _nan_alloc, _inf_alloc, _u_shape, _u_scalar, _u_text,
+    _nan_u, _inf_u, _nan_plan, _inf_plan, _u_shape, _u_scalar, _u_text,
     _plan_shape, _plan_transposed, _alloc_shape, _missing_u, _missing_plan, _not_a_dict,
     _missing_agent,
 ]  # fmt: skip
@@ -131,7 +123,7 @@ def test_bad_action_raises_naming_agent(corrupt: Any, agent: str) -> None:
     assert env.agents == env.possible_agents
 
 
-@pytest.mark.parametrize("corrupt", [_nan_u, _nan_plan, _nan_alloc, _u_shape, _plan_shape])
+@pytest.mark.parametrize("corrupt", [_nan_u, _nan_plan, _u_shape, _plan_shape])
 def test_rejected_action_leaves_no_trace(corrupt: Any) -> None:
     """After a rejected step, valid actions (with or without 'alloc') step normally."""
     for alloc_next in (True, False):

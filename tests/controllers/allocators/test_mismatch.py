@@ -1,0 +1,170 @@
+"""``equal`` and ``mismatch`` (Alg. 7.1) as plug-ins: registry, behaviour, budget, the network."""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import drhc_env
+from controllers.allocators.mismatch import MismatchAllocator
+from drhc_env.controller import ControllerError
+
+JITTERY = {"jitter_steps": 2, "initial__jitter": 8.0}
+"""bandwidth_3 with 0-2 steps of channel jitter and a spread start (see the reproduction)."""
+
+
+def _spec(agent: str = "vehicle_1"):
+    return drhc_env.parallel_env("bandwidth_3").agent_spec(agent)
+
+
+def test_registry_builds_both_and_lists_them_on_a_typo():
+    assert {"equal", "mismatch"} <= set(drhc_env.allocator_names())
+    for name in ("equal", "mismatch"):
+        al = drhc_env.make_allocator(name, _spec())
+        assert isinstance(al, drhc_env.Allocator) and al.name == name
+    with pytest.raises(ControllerError, match=r"unknown allocator 'mismatc'.*equal, mismatch"):
+        drhc_env.make_allocator("mismatc", _spec())
+    with pytest.raises(ControllerError, match="max_delay"):
+        drhc_env.make_allocator("mismatch", _spec(), max_delay=-1)
+    with pytest.raises(ControllerError, match="unknown setting"):
+        drhc_env.make_allocator("mismatch", _spec(), delay=3)
+    with pytest.raises(ControllerError, match="at least 4"):
+        drhc_env.make_allocator("mismatch", _spec(), max_delay=3)  # (3, 3) breaks 7.37
+    with pytest.raises(ControllerError, match="no settings"):
+        drhc_env.make_allocator("equal", _spec(), x=1)
+
+
+def test_equal_split_is_eq_7_40():
+    al = drhc_env.make_allocator("equal", _spec())
+    np.testing.assert_array_equal(al.allocate({}, np.zeros((9, 4))), [0.5, 0.5])
+
+
+def _obs(k: int, delays: tuple[int, int], dt: float = 1.0) -> dict[str, np.ndarray]:
+    return {"time": np.array([k * dt]), "follower_delays": np.array(delays, dtype=float)}
+
+
+def test_larger_mismatch_gets_the_shorter_delay():
+    """Follower 1 holds a plan 8 steps old that is far off, follower 2 one 2 steps old."""
+    spec = _spec()
+    al = MismatchAllocator()
+    al.reset(spec)
+    n_h = spec.horizon_steps + 1
+    plan_at = {k: np.zeros((n_h, 4)) for k in range(12)}
+    for k in range(4):
+        plan_at[k] = np.full((n_h, 4), 5.0)  # the old plans disagree with today's by 5 m
+    for k in range(11):
+        # step k reports the delays of the message sent at k − 1: the channel to follower 1 is
+        # slow (8 steps), the one to follower 2 fast (2 steps), as if earlier allocations or the
+        # channel had skewed them
+        shares = al.allocate(_obs(k, (8, 2)), plan_at[k])
+    # at k = 10 follower 1 holds the plan of step 2 (far off), follower 2 the one of step 8
+    assert al.book.ages(10) == [8, 2]
+    assert al.delays == (3, 6)
+    np.testing.assert_allclose(shares, [2 / 3, 1 / 3])
+    assert al.counters()["alloc_reallocations"] >= 1
+
+
+def test_symmetric_fleet_reduces_to_the_equal_split_exactly():
+    """Without any asymmetry the ε̄ of both followers coincide: Alg. 7.1 ≡ eq. 7.40."""
+    env = drhc_env.parallel_env("bandwidth_3", duration=20.0)
+    plain = drhc_env.rollout(env, "delayed_drhc", seed=1)
+    env = drhc_env.parallel_env("bandwidth_3", duration=20.0)
+    mism = drhc_env.rollout(env, "delayed_drhc", seed=1, allocators="mismatch")
+    np.testing.assert_array_equal(mism.states, plain.states)
+    assert mism.extra["alloc_reallocations"] == 0
+    assert (mism.link_delays == 4).all()
+    assert mism.allocator == "mismatch" and plain.allocator is None
+
+
+@settings(deadline=None, max_examples=40)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    steps=st.integers(1, 25),
+    scale=st.sampled_from([1e-3, 1.0, 1e3]),
+    estimate=st.sampled_from(["mean", "as_printed"]),
+    propagation=st.sampled_from(["exact", "as_printed"]),
+)
+def test_allocations_never_violate_eq_7_37(seed, steps, scale, estimate, propagation):
+    spec = _spec("vehicle_2")
+    al = MismatchAllocator(mismatch_estimate=estimate, propagation=propagation)
+    al.reset(spec)
+    rng = np.random.default_rng(seed)
+    n_h = spec.horizon_steps + 1
+    k_bytes, b, dt = spec.packet_bytes, spec.bandwidth, spec.dt
+    for k in range(steps):
+        obs = _obs(k, tuple(int(d) for d in rng.integers(1, 12, 2)))
+        s = al.allocate(obs, rng.normal(0, scale, (n_h, 4)))
+        assert s.shape == (spec.max_followers,)
+        assert np.all(np.isfinite(s)) and np.all(s >= 0) and s.sum() <= 1.0
+        d = [math.ceil(k_bytes / (sj * b * dt) - 1e-9) for sj in s]  # the network's rule
+        assert d == list(al.delays)
+        assert sum(k_bytes / (dt * dj) for dj in d) <= b * (1 + 1e-12)  # eq. 7.37
+
+
+def test_chosen_shares_feed_the_network():
+    env = drhc_env.parallel_env("bandwidth_3", duration=30.0, **JITTERY)
+    obs, _ = env.reset(seed=4)
+    ctrls = {a: drhc_env.make_controller("delayed_drhc", env.agent_spec(a)) for a in env.agents}
+    allocs = {a: drhc_env.make_allocator("mismatch", env.agent_spec(a)) for a in env.agents}
+    skewed = 0
+    while env.agents:
+        acts = {a: ctrls[a].act(obs[a]) for a in env.agents}
+        for a in env.agents:
+            acts[a]["alloc"] = allocs[a].allocate(obs[a], acts[a]["plan"])
+        obs, *_ = env.step(acts)
+        for i, a in enumerate(env.possible_agents):
+            links = np.flatnonzero(env.network.sender == i)
+            links = links[np.argsort(env.network.follower_slot[links])]
+            extra = env.network.delay[links] - np.array(allocs[a].delays)
+            assert ((extra >= 0) & (extra <= 2)).all()  # σ_ij plus the channel's jitter
+            skewed += len(set(allocs[a].delays)) > 1
+    assert skewed > 0
+    assert env.network_stats()["alloc_projected"] == 0
+
+
+def test_mismatch_beats_equal_on_bandwidth_3():
+    costs = {}
+    for name in ("equal", "mismatch"):
+        env = drhc_env.parallel_env("bandwidth_3", duration=30.0, **JITTERY)
+        res = drhc_env.rollout(env, "delayed_drhc", seed=4, allocators=name)
+        costs[name] = res.metrics["cooperation_cost_mean"]
+        assert res.summary()["allocator"] == name
+    assert costs["mismatch"] < costs["equal"]
+
+
+def test_allocator_pickles_mid_episode():
+    spec = _spec()
+    al = MismatchAllocator()
+    al.reset(spec)
+    for k in range(6):
+        al.allocate(_obs(k, (4, 4)), np.full((spec.horizon_steps + 1, 4), float(k)))
+    clone = pickle.loads(pickle.dumps(al))
+    plan = np.ones((spec.horizon_steps + 1, 4))
+    np.testing.assert_array_equal(
+        clone.allocate(_obs(6, (4, 4)), plan), al.allocate(_obs(6, (4, 4)), plan)
+    )
+
+
+def test_rollout_allocator_forms_and_errors():
+    env = drhc_env.parallel_env("bandwidth_3", duration=5.0)
+    ref = drhc_env.rollout(env, "delayed_drhc", seed=0, allocators="equal")
+    factory = drhc_env.rollout(
+        env, "delayed_drhc", seed=0, allocators=lambda a: drhc_env.make_allocator("equal", _spec(a))
+    )
+    np.testing.assert_array_equal(ref.states, factory.states)
+    with pytest.raises(ValueError, match=r"allocators missing for agent\(s\) \['vehicle_3'\]"):
+        drhc_env.rollout(
+            env, "delayed_drhc", seed=0,
+            allocators={a: drhc_env.make_allocator("equal", _spec(a)) for a in ("vehicle_1", "vehicle_2")},
+        )  # fmt: skip
+    u_env = drhc_env.parallel_env("bandwidth_3", duration=2.0, action_mode="u")
+    with pytest.raises(ValueError, match="action_mode='plan'"):
+        drhc_env.rollout(u_env, "delayed_drhc", seed=0, allocators="equal")
+    summary = ref.summary()
+    assert summary["link_delay_mean"] == 4.0 and summary["link_delay_max"] == 4
+    assert ref.alloc_ms.shape == (5, 3)

@@ -1,0 +1,108 @@
+"""Problem 7.1 (eq. 7.43): the branch and bound against brute force, and the budget 7.37."""
+
+from __future__ import annotations
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from controllers.allocators.problem71 import bandwidth_load, shares_for_delays, solve_problem71
+from drhc_env.network import FaultSchedule, LinkSettings, Network
+
+
+def brute_force(costs, delays, k, dt, b):
+    best = None
+    for combo in itertools.product(range(len(delays)), repeat=len(k)):
+        sig = tuple(delays[s] for s in combo)
+        if bandwidth_load(sig, k, dt, b) > 1 + 1e-12:
+            continue
+        cost = sum(costs[j, s] for j, s in enumerate(combo))
+        if best is None or cost < best[0]:
+            best = (cost, sig)
+    return best
+
+
+@settings(deadline=None, max_examples=150)
+@given(
+    n_f=st.integers(1, 4),
+    lo=st.integers(1, 4),
+    width=st.integers(1, 6),
+    dt=st.sampled_from([0.1, 0.5, 1.0]),
+    seed=st.integers(0, 2**32 - 1),
+    monotone=st.booleans(),
+)
+def test_branch_and_bound_matches_brute_force(n_f, lo, width, dt, seed, monotone):
+    rng = np.random.default_rng(seed)
+    delays = range(lo, lo + width)
+    k = rng.uniform(100, 1000, n_f)
+    # a budget that the largest delays always fit, and the smallest often do not
+    b = float(np.sum(k / (dt * delays[-1]))) * rng.uniform(1.0, 3.0)
+    costs = rng.exponential(1.0, (n_f, width))
+    if monotone:
+        costs = np.cumsum(costs, axis=1)
+    choice = solve_problem71(costs, delays, k, dt, b)
+    ref_cost, _ = brute_force(costs, delays, k, dt, b)
+    assert choice.cost == pytest.approx(ref_cost, rel=1e-12)
+    assert bandwidth_load(choice.delays, k, dt, b) <= 1 + 1e-12  # eq. 7.37
+    assert all(d in delays for d in choice.delays)
+    assert choice.cost == pytest.approx(
+        sum(costs[j, d - lo] for j, d in enumerate(choice.delays)), rel=1e-12
+    )
+
+
+def test_thesis_example_budget():
+    # K = 1000 B, B = 500 B/s, δ = 1 s, two followers: (4, 4) is the equal split; a much larger
+    # bound on follower 1 buys it a shorter delay at the other's expense (3, 6).
+    delays = range(2, 9)
+    k = np.full(2, 1000.0)
+    growth = 20.0 ** np.arange(len(delays))
+    even = solve_problem71(np.stack([growth, growth]), delays, k, 1.0, 500.0)
+    assert even.delays == (4, 4) and even.load == pytest.approx(1.0)
+    skewed = solve_problem71(np.stack([1e6 * growth, growth]), delays, k, 1.0, 500.0)
+    assert skewed.delays == (3, 6)
+    assert bandwidth_load((3, 5), k, 1.0, 500.0) > 1  # Fig. 7.8's (3, 5) would break 7.37
+
+
+def test_ties_go_to_the_equal_split():
+    delays = range(2, 9)
+    for n_f, want in ((1, 2), (2, 4), (3, 6)):
+        choice = solve_problem71(np.zeros((n_f, 7)), delays, np.full(n_f, 1000.0), 1.0, 500.0)
+        assert choice.delays == (want,) * n_f
+
+
+def test_bad_input_names_the_problem():
+    with pytest.raises(ValueError, match="costs: expected shape"):
+        solve_problem71(np.zeros((2, 3)), range(1, 5), np.ones(2), 1.0, 1.0)
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        solve_problem71(np.array([[np.nan, 1.0]]), range(1, 3), np.ones(1), 1.0, 1.0)
+    with pytest.raises(ValueError, match="infeasible"):
+        solve_problem71(np.zeros((3, 2)), range(1, 3), np.full(3, 1000.0), 1.0, 500.0)
+    assert solve_problem71(np.zeros((0, 3)), range(1, 4), np.zeros(0), 1.0, 1.0).delays == ()
+
+
+@settings(deadline=None, max_examples=60)
+@given(
+    delays=st.lists(st.integers(1, 30), min_size=1, max_size=5),
+    dt=st.sampled_from([0.05, 0.1, 0.5, 1.0, 2.0]),
+    k_bytes=st.floats(10.0, 5000.0),
+)
+def test_shares_make_the_network_deliver_with_the_chosen_delays(delays, dt, k_bytes):
+    n_f = len(delays)
+    b = float(sum(k_bytes / (dt * d) for d in delays))  # exactly on the budget (7.38)
+    s = shares_for_delays(tuple(delays), np.full(n_f, k_bytes), dt, b)
+    assert (s >= 0).all() and s.sum() <= 1.0  # eq. 7.37 as shares
+    arcs = np.array([[j + 1, 0] for j in range(n_f)])
+    net = Network(
+        arcs, n_f + 1, (2, 1),
+        LinkSettings(dt=dt, channel="bandwidth", packet_bytes=k_bytes, bandwidth=b, max_delay=64),
+        FaultSchedule(n_f + 1),
+    )  # fmt: skip
+    shares = np.zeros((n_f + 1, n_f))
+    shares[0] = s
+    net.send(0, np.zeros((n_f + 1, 2, 1)), shares)
+    assert net.delay.tolist() == list(delays)
+    assert math.isclose(float(net.bandwidth_used[0]), b, rel_tol=1e-9)
