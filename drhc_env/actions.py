@@ -19,7 +19,8 @@ class ActionReader:
 
     A plan action is ``{"u": (m,), "plan": (N+1, n), "alloc": (F,) optional}``; a ``"u"``-mode
     action is the input alone. NaN/inf in u or plan, or wrong shapes, raise ``ValueError`` naming
-    the agent, the field and the expected shape (NaN/inf shares are projected by the env). Nothing is returned until the whole fleet's actions are valid.
+    the agent, the field and the expected shape (NaN/inf shares are projected by the env).
+    Nothing is returned until the whole fleet's actions are valid.
 
     Args:
         agents: All agent names, in vehicle order.

@@ -158,10 +158,8 @@ def test_rollout_allocator_forms_and_errors():
     )
     np.testing.assert_array_equal(ref.states, factory.states)
     with pytest.raises(ValueError, match=r"allocators missing for agent\(s\) \['vehicle_3'\]"):
-        drhc_env.rollout(
-            env, "delayed_drhc", seed=0,
-            allocators={a: drhc_env.make_allocator("equal", _spec(a)) for a in ("vehicle_1", "vehicle_2")},
-        )  # fmt: skip
+        two = {a: drhc_env.make_allocator("equal", _spec(a)) for a in ("vehicle_1", "vehicle_2")}
+        drhc_env.rollout(env, "delayed_drhc", seed=0, allocators=two)
     u_env = drhc_env.parallel_env("bandwidth_3", duration=2.0, action_mode="u")
     with pytest.raises(ValueError, match="action_mode='plan'"):
         drhc_env.rollout(u_env, "delayed_drhc", seed=0, allocators="equal")
