@@ -33,7 +33,7 @@ import numpy as np
 from controllers.allocators.bookkeeping import DelayBook
 from controllers.allocators.bound import FollowerModel, MismatchBound, printed_bound_matrices
 from controllers.allocators.equal import equal_shares
-from controllers.allocators.problem71 import shares_for_delays, solve_problem71
+from controllers.allocators.problem71 import Problem71, shares_for_delays
 from controllers.terminal import lyapunov_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.spec import AgentSpec
@@ -106,6 +106,8 @@ class MismatchAllocator:
         self.delays: tuple[int, ...] = self.equal_delays
         self.eps_bar = np.zeros((n_f, spec.model.n))
         self.book = DelayBook(n_f)
+        self._mean = st.mismatch_estimate == "mean"
+        self._rows = np.arange(n_f)
         self.reallocations = 0
         self.calls = 0
         if n_f == 0:
@@ -139,6 +141,8 @@ class MismatchAllocator:
                 f"mismatch: max_delay={lo + last - 1} steps cannot serve {n_f} followers with"
                 f" K={k_bytes:g} B and B={band:g} B/s; it must be at least {need}"
             )
+        self._problem = Problem71(self._candidates, self._packets, dt, band)
+        self._shares_of: dict[tuple[int, ...], np.ndarray] = {}
 
     def allocate(self, obs: Mapping[str, np.ndarray], plan: np.ndarray) -> np.ndarray:
         """Alg. 7.1 step 3: the shares for the plan broadcast this step."""
@@ -154,36 +158,28 @@ class MismatchAllocator:
         if n_f == 0:
             return self._equal.copy()
         held = self.book.held_step(k)
-        if any(s is None for s in held):
+        if held.min() < 0 or self.book.held_plan is None:
             self.delays = self.equal_delays
             return self._equal.copy()
-        costs = np.empty((n_f, len(self._candidates)))
-        for j, s in enumerate(held):
-            assert s is not None
-            self.eps_bar[j] = eps = self._mismatch(plan, self.book.plans[s], k - s)
-            costs[j] = np.einsum("i,sij,j->s", eps, self._w, eps)
-        choice = solve_problem71(costs, self._candidates, self._packets, spec.dt, spec.bandwidth)
+        # Sample h of a plan sent at t_s predicts t_s + hδ: the old plan's prediction for t_k is
+        # its sample d_ij; past its end, its last sample stands in.
+        last = plan.shape[0] - 1
+        ages = k - held
+        old = self.book.held_plan
+        e0 = plan[0] - old[self._rows, np.minimum(ages, last)]
+        e1 = plan[min(1, last)] - old[self._rows, np.minimum(ages + 1, last)]
+        self.eps_bar = eps = 0.5 * (e0 + e1) if self._mean else 0.5 * (e1 - e0)  # eq. 7.34
+        costs = np.einsum("fi,sij,fj->fs", eps, self._w, eps)  # Theorem 7.1 per σ
+        choice = self._problem.solve(costs)
         self.delays = choice.delays
         self.reallocations += int(choice.delays != self.equal_delays)
-        out = np.zeros_like(self._equal)
-        out[:n_f] = shares_for_delays(choice.delays, self._packets, spec.dt, spec.bandwidth)
-        return out
+        out = self._shares_of.get(choice.delays)
+        if out is None:
+            out = np.zeros_like(self._equal)
+            out[:n_f] = shares_for_delays(choice.delays, self._packets, spec.dt, spec.bandwidth)
+            self._shares_of[choice.delays] = out
+        return out.copy()
 
     def counters(self) -> dict[str, float]:
         """Per-episode counters: steps whose delays differ from the equal split's."""
         return {"alloc_reallocations": float(self.reallocations)}
-
-    def _mismatch(self, plan: np.ndarray, old: np.ndarray, age: int) -> np.ndarray:
-        """ε̄ (eq. 7.34) between my plan now and the one sent ``age`` steps ago.
-
-        Sample h of a plan sent at t_s is the prediction for t_s + hδ, so the old plan's
-        prediction for t_k is its sample ``age``; past its end, its last sample stands in.
-        """
-        last = old.shape[0] - 1
-        e0 = plan[0] - old[min(age, last)]
-        e1 = plan[min(1, last)] - old[min(age + 1, last)]
-        if self.settings.mismatch_estimate == "mean":
-            out: np.ndarray = 0.5 * (e0 + e1)
-        else:
-            out = 0.5 * (e1 - e0)
-        return out

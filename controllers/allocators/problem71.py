@@ -7,11 +7,13 @@ it grows with σ). The solver is an exact depth-first branch and bound: follower
 a time, a branch is cut when its cost plus the cheapest completion cannot beat the incumbent, or
 when even the slowest delays of the remaining followers would exceed the budget. Ties (equal
 cost within a relative 1e-12) go to the smaller largest delay, then to the smaller total delay,
-so with no mismatch at all the equal split of eq. 7.40 is chosen.
+then to the lexicographically smaller delays, so with no mismatch at all the equal split of eq. 7.40 is chosen. :class:`Problem71` enumerates
+small grids once and solves them with one vectorized ``argmin`` (same answer, less overhead).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,7 +45,10 @@ def bandwidth_load(
     return float(np.sum(np.asarray(packet_bytes, dtype=float) / (dt * d)) / bandwidth)
 
 
-def _better(key: tuple[float, int, int], best: tuple[float, int, int] | None) -> bool:
+_Key = tuple[float, int, int, tuple[int, ...]]
+
+
+def _better(key: _Key, best: _Key | None) -> bool:
     if best is None:
         return True
     cost, best_cost = key[0], best[0]
@@ -103,14 +108,14 @@ def solve_problem71(
         )
     min_cost_rest = np.concatenate([np.cumsum(c[::-1].min(axis=1))[::-1], [0.0]])
     order = [np.argsort(row, kind="stable") for row in c]  # cheapest candidates first
-    best: tuple[float, int, int] | None = None
+    best: _Key | None = None
     best_pick: list[int] = []
     pick = [0] * n_f
 
     def search(j: int, cost: float, used: float, dmax: int, dsum: int) -> None:
         nonlocal best, best_pick
         if j == n_f:
-            key = (cost, dmax, dsum)
+            key = (cost, dmax, dsum, tuple(int(sig[s]) for s in pick))
             if _better(key, best):
                 best, best_pick = key, pick.copy()
             return
@@ -145,3 +150,63 @@ def shares_for_delays(
         s = s / total
     out: np.ndarray = s
     return out
+
+
+class Problem71:
+    """Problem 7.1 for fixed followers, delays, K, δ and B: set up once, solved every step.
+
+    When the candidate grid is small (``len(delays) ** F ≤ max_table``) every feasible choice is
+    enumerated once, ordered by the tie-break (largest delay, total delay, lexicographic), and a
+    solve is one vectorized sum and ``argmin`` (the first of the cheapest, within a relative
+    1e-12). Larger grids use the branch and bound of :func:`solve_problem71`. Both are exact.
+
+    Args:
+        delays: Candidate delays σ in steps.
+        packet_bytes: K_j per follower (F,).
+        dt: δ in s.
+        bandwidth: B in bytes/s.
+        max_table: Largest grid enumerated up front.
+    """
+
+    def __init__(
+        self,
+        delays: range,
+        packet_bytes: np.ndarray,
+        dt: float,
+        bandwidth: float,
+        max_table: int = 50_000,
+    ) -> None:
+        self.delays = delays
+        self.packet_bytes = np.asarray(packet_bytes, dtype=float)
+        self.dt, self.bandwidth = float(dt), float(bandwidth)
+        n_f, n_s = len(self.packet_bytes), len(delays)
+        self.table: np.ndarray | None = None
+        if n_f == 0 or n_s**n_f > max_table:
+            return
+        grid = np.indices((n_s,) * n_f).reshape(n_f, -1).T  # every choice, as candidate indices
+        sig = np.asarray(delays)[grid]
+        load = (self.packet_bytes / (self.dt * sig)).sum(axis=1) / self.bandwidth
+        keep = load <= 1.0 + _BUDGET_TOL
+        if not keep.any():
+            solve_problem71(np.zeros((n_f, n_s)), delays, self.packet_bytes, dt, bandwidth)
+        grid, sig, load = grid[keep], sig[keep], load[keep]
+        order = np.lexsort((*sig.T[::-1], sig.sum(axis=1), sig.max(axis=1)))
+        self.table = grid[order]
+        self._sigma = [tuple(int(d) for d in row) for row in sig[order]]
+        self._load = load[order].tolist()
+        self._flat = self.table + n_s * np.arange(n_f)  # into costs.ravel()
+        self._shape = (n_f, n_s)
+
+    def solve(self, costs: np.ndarray) -> DelayChoice:
+        """The optimal delays for the bound table ``costs`` (F, len(delays))."""
+        if self.table is None:
+            return solve_problem71(costs, self.delays, self.packet_bytes, self.dt, self.bandwidth)
+        c = np.asarray(costs, dtype=float)
+        if c.shape != self._shape:
+            raise ValueError(f"costs: expected shape {self._shape}, got {c.shape}")
+        total = c.ravel()[self._flat].sum(axis=1)
+        best = float(total.min())
+        if not (math.isfinite(best) and best >= 0.0):
+            solve_problem71(c, self.delays, self.packet_bytes, self.dt, self.bandwidth)  # raises
+        i = int((total <= best * (1.0 + _REL_TIE)).argmax())  # the first of the cheapest
+        return DelayChoice(self._sigma[i], float(total[i]), self._load[i])

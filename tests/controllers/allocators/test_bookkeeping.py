@@ -12,29 +12,38 @@ def test_thesis_example():
     # at t_5 = 2.5 s the follower uses the plan of 1.5 s (step 3): d_ij = 2.
     book = DelayBook(1)
     for step, d in zip((1, 2, 3, 4), (4, 1, 2, 3), strict=True):
-        book.record(step, np.array([d]))
         book.remember_plan(step, np.full((3, 1), float(step)))
+        book.record(step, np.array([d]))
     assert book.ages(5) == [2]
-    # the plans of steps 1 and 2 can never be held again: forgotten
-    assert sorted(book.plans) == [3, 4]
-    assert [s for s, _ in book.sent[0]] == [3, 4]
+    assert book.held_plan is not None
+    np.testing.assert_array_equal(book.held_plan[0], np.full((3, 1), 3.0))
+    # the message of step 1 also arrives at 2.5 s but is older: the newest wins
+    assert book.held_step(5).tolist() == [3]
 
 
 def test_nothing_held_before_the_first_arrival_and_per_follower_delays():
     book = DelayBook(2)
+    book.remember_plan(0, np.zeros((2, 1)))
     book.record(0, np.array([1, 3]))
-    assert book.held_step(0) == [None, None]
+    assert book.held_step(0).tolist() == [-1, -1]
     assert book.ages(1) == [1, None]
+    book.remember_plan(1, np.ones((2, 1)))
     book.record(1, np.array([1, 1]))
     assert book.ages(2) == [1, 1]  # follower 2: steps 0 and 1 both arrive at 2, newest wins
     assert book.ages(5) == [4, 4]  # nothing new sent: the plans age
+    assert book.held_plan is not None
+    np.testing.assert_array_equal(book.held_plan, np.ones((2, 2, 1)))
 
 
-def test_memory_stays_bounded_on_a_dead_link():
-    book = DelayBook(1, capacity=8)
-    for k in range(100):
-        book.record(k, np.array([10_000]))
-        book.remember_plan(k, np.zeros((2, 1)))
-        assert book.held_step(k) == [None]
-    assert len(book.sent[0]) == 8
-    assert len(book.plans) <= 9
+def test_ring_memory_and_a_follower_stuck_with_an_old_plan():
+    book = DelayBook(2, capacity=8)
+    book.remember_plan(0, np.full((2, 1), 7.0))
+    book.record(0, np.array([1, 1]))
+    for k in range(1, 100):
+        book.remember_plan(k, np.full((2, 1), float(k)))
+        book.record(k, np.array([1, 10_000]))  # follower 2's link never delivers again
+        held = book.held_step(k + 1)
+        assert held.tolist() == [k, 0]
+    assert book.arrival.shape == (8, 2)  # bounded
+    assert book.held_plan is not None
+    np.testing.assert_array_equal(book.held_plan[1], np.full((2, 1), 7.0))  # still the right one

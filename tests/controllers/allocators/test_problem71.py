@@ -10,7 +10,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.allocators.problem71 import bandwidth_load, shares_for_delays, solve_problem71
+from controllers.allocators.problem71 import (
+    Problem71,
+    bandwidth_load,
+    shares_for_delays,
+    solve_problem71,
+)
 from drhc_env.network import FaultSchedule, LinkSettings, Network
 
 
@@ -44,8 +49,14 @@ def test_branch_and_bound_matches_brute_force(n_f, lo, width, dt, seed, monotone
     costs = rng.exponential(1.0, (n_f, width))
     if monotone:
         costs = np.cumsum(costs, axis=1)
+    if rng.random() < 0.3:
+        costs = np.round(costs)  # many exact ties
     choice = solve_problem71(costs, delays, k, dt, b)
     ref_cost, _ = brute_force(costs, delays, k, dt, b)
+    table = Problem71(delays, k, dt, b).solve(costs)
+    # the enumerated table and the branch and bound agree, ties included
+    assert table.delays == choice.delays
+    assert table.cost == pytest.approx(choice.cost, rel=1e-12)
     assert choice.cost == pytest.approx(ref_cost, rel=1e-12)
     assert bandwidth_load(choice.delays, k, dt, b) <= 1 + 1e-12  # eq. 7.37
     assert all(d in delays for d in choice.delays)
