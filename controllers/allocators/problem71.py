@@ -7,8 +7,9 @@ it grows with σ). The solver is an exact depth-first branch and bound: follower
 a time, a branch is cut when its cost plus the cheapest completion cannot beat the incumbent, or
 when even the slowest delays of the remaining followers would exceed the budget. Ties (equal
 cost within a relative 1e-12) go to the smaller largest delay, then to the smaller total delay,
-then to the lexicographically smaller delays, so with no mismatch at all the equal split of eq. 7.40 is chosen. :class:`Problem71` enumerates
-small grids once and solves them with one vectorized ``argmin`` (same answer, less overhead).
+then to the lexicographically smaller delays, so with no mismatch at all the equal split of
+eq. 7.40 is chosen. :class:`Problem71` enumerates small grids once and solves them with one
+vectorized ``argmin`` (same answer, less overhead).
 """
 
 from __future__ import annotations
