@@ -88,7 +88,8 @@ def project_shares(
     Returns:
         The feasible shares and, per row, whether anything was changed.
     """
-    finite = np.isfinite(np.add.reduce(shares, axis=-1))  # NaN/inf anywhere makes the sum so
+    with np.errstate(over="ignore"):  # NaN/inf anywhere (or an overflow) makes the sum so
+        finite = np.isfinite(np.add.reduce(shares, axis=-1))
     if not finite.all():
         finite &= np.isfinite(shares).all(axis=-1)  # (an overflowing sum of finite values)
         repl = np.zeros_like(shares) if fallback is None else np.asarray(fallback, dtype=float)

@@ -105,7 +105,7 @@ class MismatchAllocator:
         self.equal_delays = tuple([equal_delay] * n_f)
         self.delays: tuple[int, ...] = self.equal_delays
         self.eps_bar = np.zeros((n_f, spec.model.n))
-        self.book = DelayBook(n_f)
+        self.book = DelayBook(n_f, capacity=2 * max(hi, lo) + 16)
         self._mean = st.mismatch_estimate == "mean"
         self._rows = np.arange(n_f)
         self.reallocations = 0
@@ -154,7 +154,7 @@ class MismatchAllocator:
         k = round(float(obs["time"][0]) / spec.dt)
         if k > 0:  # the message sent at k − 1 travels with the delays the env reports now
             self.book.record(k - 1, np.asarray(obs["follower_delays"])[:n_f])
-        self.book.remember_plan(k, np.array(plan, dtype=float))
+        self.book.remember_plan(k, plan)  # (copied into the book's ring)
         if n_f == 0:
             return self._equal.copy()
         held = self.book.held_step(k)
