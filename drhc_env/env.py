@@ -70,7 +70,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
 
     Out-of-range inputs are saturated to U (the actuator's physical behaviour); NaN/inf in u or
     plan, or wrong shapes, raise ``ValueError`` naming the agent. Bandwidth shares are projected
-    onto {s ≥ 0, Σ s ≤ 1} (a NaN/inf row becomes the equal split of eq. 7.40);
+    onto {s ≥ 0, Σ s ≤ 1} (a row with NaN or +inf becomes the equal split of eq. 7.40);
     ``network_stats()["alloc_projected"]`` counts how often.
     """
 
@@ -411,7 +411,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
     def _set_shares(self, alloc: np.ndarray, rows: list[int]) -> None:
         """Turn requested shares into feasible ones (clip at 0, scale rows down to sum 1).
 
-        A row with NaN/inf gets the equal split (eq. 7.40). Every changed row is counted.
+        A row with NaN or +inf gets the equal split (eq. 7.40). Every changed row is counted.
         """
         self._shares_given = bool(rows)
         if not rows:

@@ -76,10 +76,10 @@ def project_shares(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Map each row of requested bandwidth shares into {s ≥ 0, Σ s ≤ 1} (so Σ_j B_ij ≤ B, 7.37).
 
-    Negative entries become 0; a row that then sums to more than 1 is scaled down to sum 1
-    (radial projection: the requested proportions are kept). A row with a NaN or ±inf entry
-    has no proportions to keep: it is replaced by its ``fallback`` row (the env passes the
-    equal split of eq. 7.40; default 0). Feasible rows pass unchanged.
+    Negative entries (−inf included) become 0; a row that then sums to more than 1 is scaled
+    down to sum 1 (radial projection: the requested proportions are kept). A row with a NaN or
+    +inf entry has no proportions to keep: it is replaced by its ``fallback`` row (the env
+    passes the equal split of eq. 7.40; default 0). Feasible rows pass unchanged.
 
     Args:
         shares: Array (..., F) of requested shares.
@@ -88,18 +88,15 @@ def project_shares(
     Returns:
         The feasible shares and, per row, whether anything was changed.
     """
-    with np.errstate(over="ignore"):  # NaN/inf anywhere (or an overflow) makes the sum so
-        finite = np.isfinite(np.add.reduce(shares, axis=-1))
-    if not finite.all():
-        finite &= np.isfinite(shares).all(axis=-1)  # (an overflowing sum of finite values)
-        repl = np.zeros_like(shares) if fallback is None else np.asarray(fallback, dtype=float)
-        s, changed = project_shares(np.where(finite[..., None], shares, 0.0))
-        s = np.where(finite[..., None], s, repl)
-        return s, changed | ~finite
-    s = np.maximum(shares, 0.0)
+    s = np.maximum(shares, 0.0)  # (NaN stays NaN)
     total = np.add.reduce(s, axis=-1)  # (plain ufunc reductions: no .sum() wrapper overhead)
-    over = total > 1.0
+    over = ~(total <= 1.0)  # also the rows with NaN or +inf
     changed = over | (np.minimum.reduce(shares, axis=-1) < 0.0)
     if over.any():
+        bad = ~np.isfinite(total)
+        if bad.any():
+            repl = np.zeros_like(s) if fallback is None else np.asarray(fallback, dtype=float)
+            s = np.where(bad[..., None], repl, s)
+            total = np.where(bad, 1.0, total)
         s = s / np.maximum(total, 1.0)[..., None]
     return s, changed

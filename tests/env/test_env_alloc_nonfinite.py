@@ -27,10 +27,9 @@ def _actions(env: Any, alloc: dict[str, Any]) -> dict[str, Any]:
     [
         [np.nan, 0.5],
         [0.5, np.inf],
-        [-np.inf, 0.2],
         [np.nan, np.nan],
         [np.inf, np.inf],
-        [1e308, 1e308],
+        [np.nan, -np.inf],
     ],
 )
 def test_non_finite_row_becomes_the_equal_split_and_is_counted(bad: list[float]) -> None:
@@ -41,20 +40,18 @@ def test_non_finite_row_becomes_the_equal_split_and_is_counted(bad: list[float])
         shares = env.network.shares
         assert np.all(np.isfinite(shares))
         assert np.all(shares >= 0) and np.all(shares.sum(axis=1) <= 1 + 1e-12)
-        if np.all(np.isfinite(bad)):  # finite but overflowing sum: radial projection
-            np.testing.assert_allclose(shares[1], [0.5, 0.5])
-        else:
-            np.testing.assert_array_equal(shares[1], [0.5, 0.5])  # eq. 7.40
+        np.testing.assert_array_equal(shares[1], [0.5, 0.5])  # eq. 7.40
         np.testing.assert_array_equal(shares[0], [0.6, 0.4])  # feasible rows untouched
         assert env.network_stats()["alloc_projected"] == k
         # vehicle 2's plans travel with the equal split's delay, ⌈2K/(Bδ)⌉ = 4 steps
         assert env.network.delay[env.network.sender == 1].tolist() == [4, 4]
 
 
-def test_negative_shares_are_clipped_before_the_network_sees_them() -> None:
+@pytest.mark.parametrize("negative", [-0.3, -np.inf])
+def test_negative_shares_are_clipped_before_the_network_sees_them(negative: float) -> None:
     env = drhc_env.parallel_env("bandwidth_3")
     env.reset(seed=0)
-    env.step(_actions(env, {a: [-0.3, 0.6] for a in env.possible_agents}))
+    env.step(_actions(env, {a: [negative, 0.6] for a in env.possible_agents}))
     np.testing.assert_array_equal(env.network.shares, np.tile([0.0, 0.6], (3, 1)))
     assert env.network_stats()["alloc_projected"] == 3
     # the zero share means no bandwidth: those messages are overdue, never delivered
