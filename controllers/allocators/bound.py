@@ -73,6 +73,28 @@ def exp_gramian(abar: np.ndarray, weight: np.ndarray, horizon: float) -> np.ndar
     return sym
 
 
+W_LIMIT = 1e250
+"""Largest entry of a stored W(σ): beyond it ε̄′Wε̄ could overflow (see :func:`_clamped`)."""
+
+
+def _clamped(w: np.ndarray, exp2: int) -> np.ndarray:
+    """2^exp2 · w, scaled down to a largest entry of :data:`W_LIMIT` if it would be larger.
+
+    Delays whose bound exceeds ~1e250 per unit mismatch are never worth choosing over shorter
+    ones unless the mismatch is exactly zero; clamping keeps them finite and in order of size up
+    to the limit (ties then go to the shorter delays, see Problem 7.1).
+    """
+    peak = float(np.max(np.abs(w)))
+    if peak == 0.0:
+        return w
+    log2_peak = exp2 + np.log2(peak)
+    if log2_peak > np.log2(W_LIMIT):
+        out: np.ndarray = w / peak * W_LIMIT
+        return out
+    scaled: np.ndarray = np.ldexp(w, exp2)
+    return scaled
+
+
 @dataclass(frozen=True)
 class FollowerModel:
     """What vehicle i assumes about one follower j (fleets are homogeneous, DESIGN §3).
@@ -131,12 +153,19 @@ class MismatchBound:
         window = exp_gramian(self.abar, wz, f.horizon) + e_t.T @ pz @ e_t
         self.delays = delays
         mats = []
+        e_step = expm(f.dt * self.abar)
+        lead = self.g0.copy()  # Δz(t_{k+σ}) = e^{(σ − 1)δĀ} g0 ε̄, kept as 2^scale · lead
+        scale, at = 0, 1
         for sigma in delays:
             if sigma < 1:
                 raise ValueError(f"delays must be >= 1 step, got {sigma}")
-            lead = expm((sigma - 1) * f.dt * self.abar) @ self.g0  # Δz(t_{k+σ})
+            while at < sigma:
+                lead = e_step @ lead
+                at += 1
+                exp2 = int(np.frexp(np.max(np.abs(lead)) or 1.0)[1])
+                lead, scale = np.ldexp(lead, -exp2), scale + exp2
             w = lead.T @ window @ lead
-            mats.append(0.5 * (w + w.T))
+            mats.append(_clamped(0.5 * (w + w.T), 2 * scale))
         self.matrices = np.array(mats).reshape(len(delays), n, n)
         """W(σ) per candidate delay, (len(delays), n, n)."""
 

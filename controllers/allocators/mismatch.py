@@ -31,14 +31,17 @@ from typing import Any, Literal
 import numpy as np
 
 from controllers.allocators.bookkeeping import DelayBook
-from controllers.allocators.bound import FollowerModel, MismatchBound, printed_bound_matrices
+from controllers.allocators.bound import (
+    W_LIMIT,
+    FollowerModel,
+    MismatchBound,
+    printed_bound_matrices,
+)
 from controllers.allocators.equal import equal_shares
 from controllers.allocators.problem71 import Problem71, shares_for_delays
 from controllers.terminal import lyapunov_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.spec import AgentSpec
-
-_W_LIMIT = 1e250  # W(σ) beyond this would overflow in ε̄′Wε̄: such delays are not offered
 
 
 @dataclass(frozen=True)
@@ -128,8 +131,9 @@ class MismatchAllocator:
         bound = MismatchBound(follower, delays)
         mats = bound.matrices
         if st.propagation == "as_printed":
-            mats = printed_bound_matrices(follower, delays)
-        ok = [bool(np.all(np.abs(w) < _W_LIMIT)) for w in mats]
+            with np.errstate(over="ignore", invalid="ignore"):
+                mats = printed_bound_matrices(follower, delays)
+        ok = [bool(np.all(np.abs(w) <= W_LIMIT)) for w in mats]  # (all, for "exact")
         last = len(ok) if all(ok) else max(ok.index(False), 1)
         self._candidates = range(lo, lo + last)
         self._bound = bound

@@ -166,3 +166,17 @@ def test_rollout_allocator_forms_and_errors():
     summary = ref.summary()
     assert summary["link_delay_mean"] == 4.0 and summary["link_delay_max"] == 4
     assert ref.alloc_ms.shape == (5, 3)
+
+
+@pytest.mark.parametrize("scenario", drhc_env.list_scenarios())
+def test_builds_for_every_shipped_scenario(scenario):
+    """Including the hovercraft, whose bound overflows float64 for long delays (clamped)."""
+    env = drhc_env.parallel_env(scenario)
+    obs, _ = env.reset(seed=0)
+    for a in env.possible_agents:
+        spec = env.agent_spec(a)
+        al = drhc_env.make_allocator("mismatch", spec)
+        s = al.allocate(obs[a], np.tile(obs[a]["state"], (spec.horizon_steps + 1, 1)))
+        assert s.shape == (spec.max_followers,) and s.sum() <= 1.0 and (s >= 0).all()
+        if spec.followers:
+            assert np.all(np.isfinite(al._w)) and len(al._candidates) > 1
