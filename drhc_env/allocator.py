@@ -56,14 +56,12 @@ def allocator_names() -> list[str]:
     return sorted(registry.registered(ALLOCATOR_GROUP))
 
 
-def make_allocator(
-    name: str, spec: AgentSpec, seed: int | None = None, **settings: Any
-) -> Allocator:
-    """Build the registered allocator ``name`` for the vehicle of ``spec`` and reset it.
+def load_allocator(name: str) -> Any:
+    """The class (or factory) registered as allocator ``name``: one registry scan.
 
     Raises:
-        ControllerError: for an unknown name (the message lists the registered ones), a plug-in
-            that fails to load, or settings it rejects.
+        ControllerError: for an unknown name (the message lists the registered ones) or a
+            plug-in that fails to load.
     """
     eps = registry.registered(ALLOCATOR_GROUP)
     if name not in eps:
@@ -73,16 +71,38 @@ def make_allocator(
             f" (plug-ins register under entry points {ALLOCATOR_GROUP!r})"
         )
     try:
-        cls = eps[name].load()
+        return eps[name].load()
     except Exception as e:
         raise ControllerError(f"allocator {name!r} failed to load: {type(e).__name__}: {e}") from e
+
+
+def build_allocator(
+    cls: Any, name: str, spec: AgentSpec, seed: int | None = None, **settings: Any
+) -> Allocator:
+    """Construct ``cls(**settings)`` as allocator ``name`` and reset it for ``spec``.
+
+    Raises:
+        ControllerError: for settings the plug-in rejects, or an object without the protocol.
+    """
     try:
         allocator = cls(**settings)
     except TypeError as e:
         raise ControllerError(f"allocator {name}: bad settings: {e}") from None
-    allocator.reset(spec, seed)
     if not isinstance(allocator, Allocator):
         raise ControllerError(
             f"allocator {name!r} ({type(allocator).__name__}) lacks name/reset/allocate"
         )
+    allocator.reset(spec, seed)
     return allocator
+
+
+def make_allocator(
+    name: str, spec: AgentSpec, seed: int | None = None, **settings: Any
+) -> Allocator:
+    """Build the registered allocator ``name`` for the vehicle of ``spec`` and reset it.
+
+    Raises:
+        ControllerError: for an unknown name (the message lists the registered ones), a plug-in
+            that fails to load, or settings it rejects.
+    """
+    return build_allocator(load_allocator(name), name, spec, seed, **settings)

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from drhc_env.allocator import make_allocator
+from drhc_env.allocator import build_allocator, load_allocator
 from drhc_env.controller import make_controller
 from drhc_env.env import FleetParallelEnv
 from drhc_env.metrics import episode_metrics
@@ -119,9 +119,9 @@ def make_allocators(env: FleetParallelEnv, allocators: Allocators, seed: int) ->
             f" with); this env has action_mode={env.action_mode!r}"
         )
     if isinstance(allocators, str):
-        name = allocators
+        name, cls = allocators, load_allocator(allocators)  # one registry scan for the fleet
         return {
-            a: make_allocator(name, env.agent_spec(a), seed + i)
+            a: build_allocator(cls, name, env.agent_spec(a), seed + i)
             for i, a in enumerate(env.possible_agents)
         }
     if callable(allocators) and not isinstance(allocators, Mapping):

@@ -6,10 +6,11 @@ at the largest s with s + d_s ≤ k, so d_ij = k − s. The thesis's example (δ
 T = {0.5, 1.0, 1.5, 2.0} s with delays D = {4, 1, 2, 3} steps give d_ij = 2 at t = 2.5 s. When two
 messages qualify the newest wins, and older entries are dropped: they can never be held again.
 
-The history is a ring of ``capacity`` send steps (memory stays bounded); a message whose delay
-exceeds the capacity leaves the ring before it arrives and is treated as never delivered, as the
-network treats messages past its largest delay. The plan each follower holds is copied out when
-it changes, so a follower stuck with an old plan keeps a correct reference.
+The plans are kept in a ring of ``capacity`` send steps and the messages in flight in a heap by
+arrival step (memory stays bounded); a message whose delay reaches the capacity would outlive its
+plan and is treated as never delivered, as the network treats messages past its largest delay.
+The plan each follower holds is copied out when it changes, so a follower stuck with an old plan
+keeps a correct reference.
 
 The delays are read from the observation key ``follower_delays`` (the delay of the message sent
 the step before, as the network applied it, faults and jitter included). A message the loss model
@@ -18,10 +19,9 @@ drops is not known to the sender, so the book then assumes it arrived (the thesi
 
 from __future__ import annotations
 
-import numpy as np
+import heapq
 
-NEVER = np.iinfo(np.int64).max // 2
-"""Arrival step of a message whose delay is not known yet."""
+import numpy as np
 
 
 class DelayBook:
@@ -29,20 +29,20 @@ class DelayBook:
 
     Args:
         n_followers: Number of followers F.
-        capacity: Send steps remembered (a ring; also the plans kept).
+        capacity: Send steps whose plans are kept (a ring); a message with a longer delay is
+            treated as never delivered.
     """
 
     def __init__(self, n_followers: int, capacity: int = 64) -> None:
         self.n_followers = n_followers
         self.capacity = capacity
-        self.send_step = np.full(capacity, -1, dtype=np.int64)
-        self.arrival = np.full((capacity, n_followers), NEVER, dtype=np.int64)
         self.held = np.full(n_followers, -1, dtype=np.int64)
         """Send step of the plan each follower holds (−1: none yet)."""
         self.held_plan: np.ndarray | None = None
         """(F, N + 1, n) copy of the plan each follower holds."""
         self._plans: np.ndarray | None = None
-        self._rows = np.arange(n_followers)
+        self._sent = np.full(capacity, -1, dtype=np.int64)  # send step held by each ring slot
+        self._due: list[tuple[int, int, int]] = []  # heap of (arrival step, −send step, follower)
 
     def remember_plan(self, step: int, plan: np.ndarray) -> None:
         """Keep the plan broadcast at ``step``; its delays follow with :meth:`record`."""
@@ -51,26 +51,31 @@ class DelayBook:
             self.held_plan = np.zeros((self.n_followers, *plan.shape))
         slot = step % self.capacity
         self._plans[slot] = plan
-        self.send_step[slot] = step
-        self.arrival[slot] = NEVER
+        self._sent[slot] = step
 
     def record(self, step: int, delays: np.ndarray) -> None:
         """Note that the message sent at ``step`` travels ``delays[j]`` steps to follower j."""
-        slot = step % self.capacity
-        if self.send_step[slot] != step:  # a send whose plan was not remembered
-            self.send_step[slot] = step
-            self.arrival[slot] = NEVER
-        self.arrival[slot] = step + np.asarray(delays, dtype=np.int64)
+        for j, d in enumerate(np.asarray(delays).tolist()):
+            d = int(d)
+            if 1 <= d < self.capacity:  # longer: its plan leaves the ring before it arrives
+                heapq.heappush(self._due, (step + d, -step, j))
 
     def held_step(self, step: int) -> np.ndarray:
-        """Send step of the plan each follower holds at ``step`` (−1: nothing arrived yet)."""
-        arrived = np.where(self.arrival <= step, self.send_step[:, None], -1).max(axis=0)
-        newer = arrived > self.held
-        if newer.any():
-            self.held = np.where(newer, arrived, self.held)
-            if self._plans is not None and self.held_plan is not None:
-                idx = np.flatnonzero(newer)
-                self.held_plan[idx] = self._plans[self.held[idx] % self.capacity]
+        """Send step of the plan each follower holds at ``step`` (−1: nothing arrived yet).
+
+        The newest arrived message wins; older entries are dropped from the heap as they are
+        read, so the history only holds messages still in flight.
+        """
+        due = self._due
+        while due and due[0][0] <= step:
+            _, neg_sent, j = heapq.heappop(due)
+            sent = -neg_sent
+            if sent > self.held[j]:
+                self.held[j] = sent
+                slot = sent % self.capacity
+                plans, held_plan = self._plans, self.held_plan
+                if plans is not None and held_plan is not None and self._sent[slot] == sent:
+                    held_plan[j] = plans[slot]
         return self.held
 
     def ages(self, step: int) -> list[int | None]:

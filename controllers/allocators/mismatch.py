@@ -102,6 +102,7 @@ class MismatchAllocator:
         dt, k_bytes, band = spec.dt, spec.packet_bytes, spec.bandwidth
         self._packets = np.full(n_f, k_bytes)
         self._equal = equal_shares(spec)
+        self._equal.flags.writeable = False
         lo = max(1, math.ceil(k_bytes / (dt * band) - 1e-9))  # the whole of B for one follower
         equal_delay = max(1, math.ceil(n_f * k_bytes / (band * dt) - 1e-9))  # eq. 7.40
         hi = st.max_delay or max(spec.horizon_steps, 2 * equal_delay)
@@ -110,7 +111,8 @@ class MismatchAllocator:
         self.eps_bar = np.zeros((n_f, spec.model.n))
         self.book = DelayBook(n_f, capacity=2 * max(hi, lo) + 16)
         self._mean = st.mismatch_estimate == "mean"
-        self._rows = np.arange(n_f)
+        self._rows_col = np.arange(n_f)[:, None]
+        self._first_two = [0, min(1, spec.horizon_steps)]
         self.reallocations = 0
         self.calls = 0
         if n_f == 0:
@@ -138,6 +140,7 @@ class MismatchAllocator:
         self._candidates = range(lo, lo + last)
         self._bound = bound
         self._w = mats[:last]
+        self._w_flat = np.ascontiguousarray(self._w.reshape(last, -1).T)  # (n², len(σ))
         # The budget must admit every follower at the largest delay offered.
         if n_f * k_bytes / (dt * (lo + last - 1)) > band * (1 + 1e-12):
             need = math.ceil(n_f * k_bytes / (dt * band))
@@ -147,9 +150,12 @@ class MismatchAllocator:
             )
         self._problem = Problem71(self._candidates, self._packets, dt, band)
         self._shares_of: dict[tuple[int, ...], np.ndarray] = {}
+        # Followers holding the same plan see the same ε̄; often one choice is optimal for any ε̄.
+        common = self._problem.common_mismatch_choice(self._w)
+        self._common_delays = None if common is None else common.delays
 
     def allocate(self, obs: Mapping[str, np.ndarray], plan: np.ndarray) -> np.ndarray:
-        """Alg. 7.1 step 3: the shares for the plan broadcast this step."""
+        """Alg. 7.1 step 3: the shares for the plan broadcast this step (a read-only array)."""
         spec = self._spec
         if spec is None:
             raise RuntimeError("mismatch: call reset(spec) before allocate()")
@@ -160,29 +166,41 @@ class MismatchAllocator:
             self.book.record(k - 1, np.asarray(obs["follower_delays"])[:n_f])
         self.book.remember_plan(k, plan)  # (copied into the book's ring)
         if n_f == 0:
-            return self._equal.copy()
-        held = self.book.held_step(k)
-        if held.min() < 0 or self.book.held_plan is None:
+            return self._equal
+        held = self.book.held_step(k).tolist()
+        if min(held) < 0 or self.book.held_plan is None:
             self.delays = self.equal_delays
-            return self._equal.copy()
+            return self._equal
+        if self._common_delays is not None and min(held) == max(held):
+            return self._shares(self._common_delays)  # exact: see Problem71.common_mismatch_choice
         # Sample h of a plan sent at t_s predicts t_s + hδ: the old plan's prediction for t_k is
         # its sample d_ij; past its end, its last sample stands in.
         last = plan.shape[0] - 1
-        ages = k - held
         old = self.book.held_plan
-        e0 = plan[0] - old[self._rows, np.minimum(ages, last)]
-        e1 = plan[min(1, last)] - old[self._rows, np.minimum(ages + 1, last)]
-        self.eps_bar = eps = 0.5 * (e0 + e1) if self._mean else 0.5 * (e1 - e0)  # eq. 7.34
-        costs = np.einsum("fi,sij,fj->fs", eps, self._w, eps)  # Theorem 7.1 per σ
-        choice = self._problem.solve(costs)
-        self.delays = choice.delays
-        self.reallocations += int(choice.delays != self.equal_delays)
-        out = self._shares_of.get(choice.delays)
+        idx = [[min(k - s, last), min(k - s + 1, last)] for s in held]
+        e = plan[self._first_two] - old[self._rows_col, idx]  # ε at t_k and t_{k+1}, (F, 2, n)
+        self.eps_bar = eps = (
+            0.5 * (e[:, 0] + e[:, 1]) if self._mean else 0.5 * (e[:, 1] - e[:, 0])
+        )  # eq. 7.34
+        outer = (eps[:, :, None] * eps[:, None, :]).reshape(n_f, -1)
+        costs = outer @ self._w_flat  # ε̄′W(σ)ε̄ for every σ (Theorem 7.1), (F, len(σ))
+        return self._shares(self._problem.solve(costs).delays)
+
+    def _shares(self, delays: tuple[int, ...]) -> np.ndarray:
+        """Alg. 7.1 step 3.d for the chosen delays (cached per choice)."""
+        self.delays = delays
+        self.reallocations += int(delays != self.equal_delays)
+        out = self._shares_of.get(delays)
         if out is None:
+            assert self._spec is not None
+            spec = self._spec
             out = np.zeros_like(self._equal)
-            out[:n_f] = shares_for_delays(choice.delays, self._packets, spec.dt, spec.bandwidth)
-            self._shares_of[choice.delays] = out
-        return out.copy()
+            out[: self.n_followers] = shares_for_delays(
+                delays, self._packets, spec.dt, spec.bandwidth
+            )
+            out.flags.writeable = False  # handed out as is: callers cannot corrupt the cache
+            self._shares_of[delays] = out
+        return out
 
     def counters(self) -> dict[str, float]:
         """Per-episode counters: steps whose delays differ from the equal split's."""

@@ -198,6 +198,31 @@ class Problem71:
         self._flat = self.table + n_s * np.arange(n_f)  # into costs.ravel()
         self._shape = (n_f, n_s)
 
+    def common_mismatch_choice(
+        self, matrices: np.ndarray, max_checks: int = 5000
+    ) -> DelayChoice | None:
+        """The answer for *every* ε̄ when all followers see the same ε̄, if there is one.
+
+        With one ε̄ for all followers the cost of a choice σ is ε̄′(Σ_j W(σ_j))ε̄. The first
+        choice in tie-break order (the answer for zero costs) is then optimal for every ε̄ if
+        Σ_j W(σ_j) − Σ_j W(σ*_j) is positive semi-definite for every feasible σ; it also wins
+        every tie. Returns that choice, or ``None`` if some ε̄ would prefer another one (or the
+        grid is too large to check).
+
+        Args:
+            matrices: W(σ) per candidate delay, (len(delays), n, n).
+            max_checks: Largest number of feasible choices checked.
+        """
+        if self.table is None or len(self.table) > max_checks:
+            return None
+        w = np.asarray(matrices, dtype=float)
+        sums = w[self.table].sum(axis=1)  # Σ_j W(σ_j) per feasible choice
+        diff = sums - sums[0]
+        scale = max(float(np.abs(sums).max()), 1e-300)
+        if float(np.linalg.eigvalsh(0.5 * (diff + diff.transpose(0, 2, 1))).min()) < -1e-12 * scale:
+            return None
+        return DelayChoice(self._sigma[0], 0.0, self._load[0])
+
     def solve(self, costs: np.ndarray) -> DelayChoice:
         """The optimal delays for the bound table ``costs`` (F, len(delays))."""
         if self.table is None:

@@ -117,3 +117,26 @@ def test_shares_make_the_network_deliver_with_the_chosen_delays(delays, dt, k_by
     net.send(0, np.zeros((n_f + 1, 2, 1)), shares)
     assert net.delay.tolist() == list(delays)
     assert math.isclose(float(net.bandwidth_used[0]), b, rel_tol=1e-9)
+
+
+def test_common_mismatch_shortcut_is_exact():
+    from controllers.allocators.bound import FollowerModel, MismatchBound
+
+    a = np.array([[0, 1, 0, 0], [0, -1, 0, 0], [0, 0, 0, 1], [0, 0, 0, -1.0]])
+    b = np.array([[0, 0], [1, 0], [0, 0], [0, 1.0]])
+    s, p = np.diag([2.0, 1, 2, 1]), np.diag([0.72, 0.5, 0.72, 0.5])
+    delays = range(2, 9)
+    w = MismatchBound(FollowerModel(a, b, np.eye(4), np.eye(2), s, p, 2, 1.0, 8.0), delays).matrices
+    prob = Problem71(delays, np.full(2, 1000.0), 1.0, 500.0)
+    common = prob.common_mismatch_choice(w)
+    assert common is not None and common.delays == (4, 4)
+    rng = np.random.default_rng(0)
+    for _ in range(300):  # one ε̄ for both followers: the full solve agrees, whatever ε̄
+        eps = rng.normal(size=4) * rng.choice([1e-6, 1.0, 1e6])
+        c = np.einsum("i,sij,j->s", eps, w, eps)
+        assert prob.solve(np.stack([c, c])).delays == (4, 4)
+    # a bound that jumps between 3 and 4 steps: for ε̄ along that axis (3, 6) is cheaper
+    jump = np.array([np.diag([1.0 if d <= 3 else 10.0, float(d)]) for d in delays])
+    assert prob.common_mismatch_choice(jump) is None
+    c = np.einsum("i,sij,j->s", np.array([1.0, 0.0]), jump, np.array([1.0, 0.0]))
+    assert prob.solve(np.stack([c, c])).delays in ((3, 6), (6, 3))
