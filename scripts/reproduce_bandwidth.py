@@ -146,7 +146,7 @@ def plot(history: dict[str, dict[str, Any]], sweep: list[dict[str, Any]], path: 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--seed", type=int, default=4, help="episode of Figs. 7.7-7.8")
+    p.add_argument("--seed", type=int, default=22, help="episode of Figs. 7.7-7.8")
     p.add_argument("--sweep", type=int, default=20, help="initial conditions for Figs. 7.9-7.11")
     p.add_argument("--duration", type=float, default=None, help="episode length [s] (60)")
     p.add_argument("--jitter-steps", type=int, default=2)

@@ -180,3 +180,13 @@ def test_builds_for_every_shipped_scenario(scenario):
         assert s.shape == (spec.max_followers,) and s.sum() <= 1.0 and (s >= 0).all()
         if spec.followers:
             assert np.all(np.isfinite(al._w)) and len(al._candidates) > 1
+
+
+def test_same_seed_same_rollout_with_the_allocator():
+    runs = []
+    for _ in range(2):
+        env = drhc_env.parallel_env("bandwidth_3", duration=30.0, **JITTERY)
+        runs.append(drhc_env.rollout(env, "delayed_drhc", seed=4, allocators="mismatch"))
+    np.testing.assert_array_equal(runs[0].states, runs[1].states)
+    np.testing.assert_array_equal(runs[0].link_delays, runs[1].link_delays)
+    assert runs[0].network == runs[1].network
