@@ -96,6 +96,9 @@ class DRHCController:
         st = self.settings
         x0 = np.asarray(obs["state"], dtype=float)
         xc = np.asarray(obs["target"], dtype=float)
+        faulty = self.faulty_leaders(obs)
+        if faulty is not None:  # eq. 4.2: d = 1 for leaders outside V_F^i (delay-free mode)
+            obs = {**obs, "leader_ages": np.where(faulty, obs["leader_ages"], 1.0)}
         pattern = coupling_pattern(obs, st.tail, spec.horizon_steps, st.max_tail)
         problem = self._problems.get(pattern)
         if problem is None:
@@ -120,6 +123,18 @@ class DRHCController:
         self._prev = sol
         u0 = np.clip(sol.u[0], spec.model.u_min, spec.model.u_max)
         return {"u": u0, "plan": sol.x}
+
+    def faulty_leaders(self, obs: Mapping[str, np.ndarray]) -> np.ndarray | None:
+        """V_F^i over the leader slots (§4.1), or ``None`` when nothing tells which are faulty.
+
+        From the vehicle's own diagnosis (``diagnosed_faults``), or from the ground truth
+        (``fault_flags``) with ``oracle_diagnosis``; ``None`` without a diagnoser.
+        """
+        if self.settings.oracle_diagnosis:
+            out: np.ndarray = np.asarray(obs["fault_flags"])[1:] > 0.5
+            return out
+        flags = obs.get("diagnosed_faults")
+        return None if flags is None else np.asarray(flags)[1:] > 0.5
 
     def counters(self) -> dict[str, float]:
         """Per-episode counters reported by the runner."""

@@ -26,6 +26,11 @@ class DRHCSettings:
         speed_sides: Sides of the inscribed polygon that replaces ‖v‖ ≤ v_max in QPs.
         max_tail: Longest tail (steps) estimated; older plans are aged to this (bounded size).
         fail_every: Testing hook — declare every n-th solve failed (0: never).
+        oracle_diagnosis: Switch modes on the ground-truth ``fault_flags`` instead of the
+            vehicle's own diagnosis (``diagnosed_faults``, Ch. 3): leaders outside V_F^i are
+            taken as delay-free (d = 1, eq. 4.2), those in V_F^i with their measured delay.
+            Without a diagnoser in the scenario and without this option every leader is
+            taken with its measured delay (no switch).
     """
 
     tail: Literal["estimate", "zero_input", "hold_last", "as_current", "none"] = "estimate"
@@ -35,6 +40,7 @@ class DRHCSettings:
     speed_sides: int = 16
     max_tail: int = 64
     fail_every: int = 0
+    oracle_diagnosis: bool = False
 
     def __post_init__(self) -> None:
         if self.speed_sides < 3:

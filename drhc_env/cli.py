@@ -329,6 +329,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pf.add_argument("--quick", action="store_true", help="short solver episodes (smoke test)")
     pf.set_defaults(func=cmd_perf)
+    from drhc_env.cli_reliability import add_reliability_parser
+
+    add_reliability_parser(sub)
     return p
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from pettingzoo import ParallelEnv
 
 from drhc_env.actions import ActionReader
+from drhc_env.diagnosis.layer import DiagnosisLayer
 from drhc_env.episode_log import EpisodeLog
 from drhc_env.models import VehicleModel
 from drhc_env.network import (
@@ -142,22 +143,31 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
                 )
         net = cfg.network
         packet = net.packet_bytes or default_packet_bytes(self._plan_shape)
+        channel = LinkSettings(
+            self.dt,
+            net.channel,
+            net.delay,
+            packet,
+            net.bandwidth,
+            net.jitter_steps,
+            net.max_delay_steps,
+        )
+        faults = FaultSchedule(nv, cfg.faults)
+        # Ch. 3 diagnosis: Healthy/Acknowledgment signals and a diagnoser (None when off).
+        self.diagnosis = (
+            DiagnosisLayer(cfg.diagnosis, graph, channel, faults, lambda: _loss_model(net.loss))
+            if cfg.diagnosis.enabled
+            else None
+        )
         self.network = Network(
             arcs,
             nv,
             self._plan_shape,
-            LinkSettings(
-                self.dt,
-                net.channel,
-                net.delay,
-                packet,
-                net.bandwidth,
-                net.jitter_steps,
-                net.max_delay_steps,
-            ),
-            FaultSchedule(nv, cfg.faults),
+            channel,
+            faults,
             _loss_model(net.loss),
             _loss_model(net.loss),
+            signal_rate=None if self.diagnosis is None else self.diagnosis.signal_rate,
         )
         self._follower_link = np.full((nv, self._fmax), -1, dtype=np.intp)
         for link in range(len(arcs)):
@@ -184,7 +194,13 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         max_age = float(self.max_steps + 1)
         max_delay = float(net.max_delay_steps + net.jitter_steps + 1)
         self._obs_spaces = {
-            a: observation_space(self._specs[a], max_age, max_delay, self._knows_trajectory)
+            a: observation_space(
+                self._specs[a],
+                max_age,
+                max_delay,
+                self._knows_trajectory,
+                self.diagnosis is not None,
+            )
             for a in self.possible_agents
         }
         self._act_spaces = {
@@ -238,7 +254,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         if seed is not None:
             self._seed_seq = np.random.SeedSequence(seed)
         episode = self._seed_seq.spawn(1)[0]
-        init_seq, net_seq = episode.spawn(2)
+        init_seq, net_seq, diag_seq = episode.spawn(3)  # (the first two as with spawn(2))
         cfg = self.config
         positions = self._initial_positions(np.random.default_rng(init_seq))
         zero = np.zeros_like(positions)
@@ -256,6 +272,8 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
             cfg.targets, self.model, cfg.formation.slots, positions, self.dt
         )
         self.network.reset(np.random.default_rng(net_seq))
+        if self.diagnosis is not None:
+            self.diagnosis.reset(np.random.default_rng(diag_seq))
         self._settled: tuple[np.ndarray, ...] | None = None
         self._settled_ages: tuple[float, float] = (0.0, 0.0)
         self._age_total: tuple[float, float] = (0.0, 0.0)
@@ -266,6 +284,8 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self._alloc_projected = 0
         obs = self._observations()
         self.log = EpisodeLog(self, self.max_steps)
+        if self.diagnosis is not None:
+            self.log.diagnosis = self.diagnosis.record
         self.log.record_start(self.X, self._formation_error(self.X), self._age_total)
         if self.render_mode == "human":
             self.render()
@@ -285,9 +305,13 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         u = np.minimum(np.maximum(self._u, self._u_lo), self._u_hi)  # saturate to U
         plans = self._plans if self.action_mode == "plan" else self._extrapolate(u)
         self.network.send(k, plans, self._shares if self._shares_given else None)
+        if self.diagnosis is not None:
+            self.diagnosis.send(k)
         self.X = x = self._stepper(self.X, u)
         self.k = k = k + 1
         self.network.deliver(k)
+        if self.diagnosis is not None:
+            self.diagnosis.deliver(k)
 
         with np.errstate(over="ignore", invalid="ignore"):  # divergence is detected below
             e_vehicle = self._vehicle_error(x)
@@ -475,6 +499,12 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
             }
             for i, a in enumerate(self.agents)
         }
+        if self.diagnosis is not None:  # each vehicle's own diagnosis (Ch. 3, V_F^i of §4.1)
+            dflags, dsince, ddevice = (a.copy() for a in self.diagnosis.observation())
+            for i, a in enumerate(self.agents):
+                obs[a]["diagnosed_faults"] = dflags[i]
+                obs[a]["diagnosed_since"] = dsince[i]
+                obs[a]["diagnosed_device"] = ddevice[i]
         if self._knows_trajectory:
             tplan = self._targets.window(k, self.horizon_steps + 1).transpose(1, 0, 2).copy()
             for i, a in enumerate(self.agents):

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
+    from drhc_env.diagnosis.scoring import DiagnosisRecord
     from drhc_env.env import FleetParallelEnv
 
 
@@ -27,6 +28,7 @@ class EpisodeLog:
         bandwidth: (K, N_v) bytes/s each vehicle used on bandwidth-limited links.
         age_sum, age_count: per step, total and number of plan ages handed to controllers.
         steps: Steps taken. diverged: whether the episode ended by divergence.
+        diagnosis: The diagnosis record of the episode (``None`` when diagnosis is off).
     """
 
     _GROWN = ("states", "inputs", "plans", "formation_error", "tracking", "effort", "bandwidth",
@@ -53,6 +55,7 @@ class EpisodeLog:
         self.age_count = np.zeros(k + 1)
         self.steps = 0
         self.diverged = False
+        self.diagnosis: DiagnosisRecord | None = None
 
     def record_start(
         self, x: np.ndarray, formation_error: float, ages: tuple[float, float]

@@ -56,6 +56,9 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
     - ``diverged``: non-finite state or formation error past the scenario's bound.
     - ``message_age_mean``: mean age d in steps of the plans controllers held.
     - ``bandwidth_used_mean``/``_max``: bytes/s per vehicle on bandwidth-limited links.
+    - with a diagnoser (Ch. 3): ``diagnosis_latency_mean``/``_max`` (s),
+      ``diagnosis_false_positives``, ``diagnosis_false_negatives``
+      (:mod:`drhc_env.diagnosis.scoring`).
     """
     k = log.steps
     fe = log.formation_error[1 : k + 1]
@@ -64,6 +67,7 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
     finite_d = np.where(np.isfinite(dist), dist, np.inf)
     ages = log.age_count[: k + 1].sum()
     bw = log.bandwidth[:k]
+    diagnosis = {} if log.diagnosis is None else log.diagnosis.metrics(k)
     return {
         "steps": k,
         "dt": log.dt,
@@ -78,4 +82,5 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
         "message_age_mean": float(log.age_sum[: k + 1].sum() / ages) if ages else 0.0,
         "bandwidth_used_mean": float(bw.mean()) if bw.size else 0.0,
         "bandwidth_used_max": float(bw.max()) if bw.size else 0.0,
+        **diagnosis,
     }

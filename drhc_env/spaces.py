@@ -11,7 +11,11 @@ from drhc_env.spec import AgentSpec
 
 
 def observation_space(
-    spec: AgentSpec, max_age: float, max_delay: float, knows_trajectory: bool
+    spec: AgentSpec,
+    max_age: float,
+    max_delay: float,
+    knows_trajectory: bool,
+    diagnosis: bool = False,
 ) -> spaces.Dict:
     """Per-agent observation (all float64; ages and delays in steps, time in s).
 
@@ -25,6 +29,14 @@ def observation_space(
         outgoing link (F,); ``ack_ages`` age of the newest acknowledged packet per follower, −1
         before the first (F,); ``fault_flags`` ground-truth device faults touching [own device,
         leader links…] (1 + L,); ``time`` t_k (1,).
+
+    With a diagnoser (scenario ``[diagnosis] mode``, Ch. 3) three more keys hold the vehicle's
+    *own* belief, from the signals it received itself: ``diagnosed_faults`` (1 + L,) [my device
+    is faulty, leader j ∈ V_F^i …] (V_F^i of §4.1: the leaders whose Healthy signal is late —
+    all of them when the own device is faulty); ``diagnosed_since`` (1 + L,) the time t in s
+    since which each flag has been set, −1 where it is not; ``diagnosed_device`` (2,) [my TX is
+    faulty, my RX is faulty] (equal for the single-device diagnosers). ``fault_flags`` stays
+    the ground truth, for oracle controllers.
     """
     n, h = spec.model.n, spec.horizon_steps + 1
     lmax, fmax = max(spec.max_leaders, 1), max(spec.max_followers, 1)
@@ -48,6 +60,10 @@ def observation_space(
     }
     if knows_trajectory:
         items["target_plan"] = box(-inf, inf, (h, n))
+    if diagnosis:
+        items["diagnosed_faults"] = box(0, 1, (1 + lmax,))
+        items["diagnosed_since"] = box(-1, inf, (1 + lmax,))
+        items["diagnosed_device"] = box(0, 1, (2,))
     return spaces.Dict(items)
 
 

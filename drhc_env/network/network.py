@@ -67,6 +67,8 @@ class Network:
         ack_loss: Loss model of the acknowledgment packets (default: lossless).
         force_general: Always use the general message queue, even where delays are fixed
             (for testing the fast path against it).
+        signal_rate: Bytes/s per vehicle taken by the diagnosis signals on bandwidth-limited
+            links (:mod:`drhc_env.network.signals`); plans share what is left, B − rate.
     """
 
     def __init__(
@@ -79,8 +81,11 @@ class Network:
         loss: LossModel | None = None,
         ack_loss: LossModel | None = None,
         force_general: bool = False,
+        signal_rate: np.ndarray | None = None,
     ) -> None:
         self.settings = settings
+        self._signal_rate = signal_rate
+        self._plan_bandwidth = settings.bandwidth - (0.0 if signal_rate is None else signal_rate)
         self.faults = faults
         self.loss = loss or NoLoss()
         self.ack_loss = ack_loss or NoLoss()
@@ -168,7 +173,11 @@ class Network:
     def _bandwidth_delay(self, shares: np.ndarray) -> np.ndarray:
         """d_ij = ⌈K/(s_ij B δ)⌉ per link; 0 share gives an overdue delay."""
         s = shares[self.sender, self.follower_slot]
-        b_ij = s * self.settings.bandwidth
+        b_ij = s * (
+            self.settings.bandwidth
+            if self._signal_rate is None
+            else np.asarray(self._plan_bandwidth)[self.sender]
+        )
         with np.errstate(divide="ignore"):
             tau = np.where(b_ij > 0, self.settings.packet_bytes / np.maximum(b_ij, 1e-300), np.inf)
         steps = np.ceil(tau / self.settings.dt - 1e-9)
@@ -235,6 +244,10 @@ class Network:
             self.bandwidth_used = np.bincount(self.sender, used, self.n_vehicles) * (
                 self.settings.bandwidth
             )
+            if self._signal_rate is not None:  # signals first, plans in what is left (7.37)
+                plans_bw = np.bincount(self.sender, used, self.n_vehicles) * self._plan_bandwidth
+                signalling = np.bincount(self.sender, limited, self.n_vehicles) > 0
+                self.bandwidth_used = plans_bw + np.where(signalling, self._signal_rate, 0.0)
         elif self.bandwidth_used.any():
             self.bandwidth_used = np.zeros(self.n_vehicles)
         self.plans.send(step, delay, self.loss.draw(self.rng), blocked)

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from drhc_env.diagnosis.config import DiagnosisConfig, parse_diagnosis
 from drhc_env.graph import InteractionGraph
 from drhc_env.models import MODELS, VehicleModel, make_model
 from drhc_env.network.faults import FAULT_KINDS, FaultEvent
@@ -21,7 +22,7 @@ from drhc_env.scenarios.validate import ScenarioError
 
 SECTIONS = (
     "name", "description", "source", "vehicles", "model", "graph", "formation", "targets",
-    "initial", "timing", "costs", "network", "faults", "safety",
+    "initial", "timing", "costs", "network", "faults", "safety", "diagnosis",
 )  # fmt: skip
 
 
@@ -153,6 +154,7 @@ class ScenarioConfig:
     faults: tuple[FaultEvent, ...]
     safety: SafetyConfig
     raw: Mapping[str, Any] = field(repr=False, compare=False, default_factory=dict)
+    diagnosis: DiagnosisConfig = field(default_factory=DiagnosisConfig)
 
     def make_model(self) -> VehicleModel:
         """Build the vehicle model (all vehicles share it)."""
@@ -397,6 +399,7 @@ def parse_scenario(raw: Mapping[str, Any], origin: str = "<scenario>") -> Scenar
             faults=_faults(raw, n),
             safety=_safety(raw),
             raw=dict(raw),
+            diagnosis=parse_diagnosis(raw, n),
         )
     except ScenarioError as e:
         raise ScenarioError(f"{origin}: {e}") from None

@@ -1,0 +1,97 @@
+"""The ``[diagnosis]`` section of a scenario: which Ch. 3 diagnoser runs, and its signals.
+
+Example (TOML)::
+
+    [diagnosis]
+    mode = "undirected"    # "off", "undirected" (§3.2.1), "directed" (§3.2.2), "txrx" (§3.2.3)
+    extra_edges = [[5, 6]] # Healthy-signal links beyond the control graph (§3.4)
+    healthy_bytes = 8.0    # size of one Healthy signal
+    ack_bytes = 8.0        # size of one Acknowledgment
+    signals_use_bandwidth = false
+
+The Healthy signals travel on the control graph's links (both ways for the undirected
+diagnoser, and for ``txrx`` on an undirected graph) plus ``extra_edges``: §3.4 suggests a
+better-connected graph for detection than for control. Vehicle numbers are 1-based.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from drhc_env.scenarios import validate as v
+from drhc_env.scenarios.validate import ScenarioError
+
+DIAGNOSIS_MODES = ("off", "undirected", "directed", "txrx")
+
+
+@dataclass(frozen=True)
+class DiagnosisConfig:
+    """Validated ``[diagnosis]`` settings.
+
+    Attributes:
+        mode: ``"off"`` (no signals, no diagnosis), ``"undirected"`` (§3.2.1, N_n ≥ 2),
+            ``"directed"`` (§3.2.2, N_l ≥ 2) or ``"txrx"`` (§3.2.3: separate TX/RX devices,
+            RX faults from the Healthy signals, TX faults from missing Acknowledgments, N_f ≥ 2).
+        extra_edges: Extra Healthy links as 0-based (listener, sender) pairs (symmetrized where
+            the Healthy graph is undirected).
+        healthy_bytes: Size of one Healthy signal in bytes.
+        ack_bytes: Size of one Acknowledgment signal in bytes.
+        signals_use_bandwidth: Whether the signals' bytes count against each vehicle's bandwidth
+            B on bandwidth-limited links (eq. 7.37); otherwise they are taken as negligible.
+    """
+
+    mode: str = "off"
+    extra_edges: tuple[tuple[int, int], ...] = ()
+    healthy_bytes: float = 8.0
+    ack_bytes: float = 8.0
+    signals_use_bandwidth: bool = False
+
+    @property
+    def enabled(self) -> bool:
+        """Whether a diagnoser runs."""
+        return self.mode != "off"
+
+
+def parse_diagnosis(raw: Mapping[str, Any], n_vehicles: int) -> DiagnosisConfig:
+    """Validate the ``[diagnosis]`` table of a scenario (absent: diagnosis off).
+
+    Raises:
+        ScenarioError: naming the key, its value and what was expected.
+    """
+    t = v.table(raw, "diagnosis", "")
+    keys = ["mode", "extra_edges", "healthy_bytes", "ack_bytes", "signals_use_bandwidth"]
+    v.reject_unknown(t, keys, "diagnosis")
+    w = "diagnosis."
+    mode = v.choice(t, "mode", w, DIAGNOSIS_MODES, "off")
+    edges: list[tuple[int, int]] = []
+    raw_edges = t.get("extra_edges", [])
+    if not isinstance(raw_edges, list):
+        raise ScenarioError(f"{w}extra_edges: expected a list of [i, j] pairs, got {raw_edges!r}")
+    for e in raw_edges:
+        ok = (
+            isinstance(e, list)
+            and len(e) == 2
+            and all(isinstance(x, int) and not isinstance(x, bool) for x in e)
+        )
+        if not ok:
+            raise ScenarioError(
+                f"{w}extra_edges: each edge must be [i, j] vehicle numbers, got {e!r}"
+            )
+        i, j = e
+        for x in (i, j):
+            if not 1 <= x <= n_vehicles:
+                raise ScenarioError(
+                    f"{w}extra_edges: vehicle {x} in {e} does not exist (1..{n_vehicles})"
+                )
+        if i == j:
+            raise ScenarioError(f"{w}extra_edges: self-loop {e} is not allowed")
+        edges.append((i - 1, j - 1))
+    return DiagnosisConfig(
+        mode=mode,
+        extra_edges=tuple(edges),
+        healthy_bytes=v.number(t, "healthy_bytes", w, 8.0, low=0),
+        ack_bytes=v.number(t, "ack_bytes", w, 8.0, low=0),
+        signals_use_bandwidth=v.boolean(t, "signals_use_bandwidth", w, False),
+    )

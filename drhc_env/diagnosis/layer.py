@@ -1,0 +1,149 @@
+"""The diagnosis layer the env runs each step (DESIGN §3 "diagnosis.update").
+
+It owns the Healthy/Acknowledgment signals, the chosen diagnoser, the "since when" bookkeeping
+and the metrics record, and turns the beliefs into per-vehicle observation arrays. Everything is
+vectorized over links; with fixed delays (no faults, loss or jitter) the beliefs settle after a
+few steps and are then reused.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from drhc_env.diagnosis.base import Belief, Diagnoser, identified
+from drhc_env.diagnosis.config import DiagnosisConfig
+from drhc_env.diagnosis.factory import make_diagnoser
+from drhc_env.diagnosis.scoring import DiagnosisRecord
+from drhc_env.graph import InteractionGraph
+from drhc_env.network.faults import FaultSchedule
+from drhc_env.network.lane import NONE
+from drhc_env.network.loss import LossModel
+from drhc_env.network.network import LinkSettings
+from drhc_env.network.signals import HealthSignals, signal_bytes
+
+
+class DiagnosisLayer:
+    """Signals + diagnoser + record for one env.
+
+    Args:
+        cfg: The scenario's ``[diagnosis]`` settings (mode not ``"off"``).
+        graph: The control interaction graph.
+        settings: The network's channel parameters.
+        faults: The fault schedule (ground truth for the metrics and the signal delays).
+        make_loss: Factory of a fresh loss model (the scenario's), one per signal lane.
+
+    Raises:
+        DiagnosisGraphError: if the graph cannot support the diagnoser.
+        ScenarioError: if the signals alone exceed a vehicle's bandwidth.
+    """
+
+    def __init__(
+        self,
+        cfg: DiagnosisConfig,
+        graph: InteractionGraph,
+        settings: LinkSettings,
+        faults: FaultSchedule,
+        make_loss: Callable[[], LossModel],
+    ) -> None:
+        from drhc_env.scenarios.validate import ScenarioError
+
+        self.config = cfg
+        self.diagnoser: Diagnoser = make_diagnoser(cfg.mode, graph, cfg.extra_edges)
+        d = self.diagnoser
+        nv = self.n_vehicles = graph.n_vehicles
+        self.dt = settings.dt
+        self.faults = faults
+        sigma = signal_bytes(
+            d.listener, d.sender, nv, cfg.healthy_bytes, cfg.ack_bytes, d.uses_acks
+        )
+        self.signal_rate: np.ndarray | None = None
+        """Bytes/s of signals per vehicle when they count against bandwidth, else ``None``."""
+        if cfg.signals_use_bandwidth:
+            self.signal_rate = sigma / settings.dt
+            over = np.flatnonzero(self.signal_rate >= settings.bandwidth)
+            if over.size:
+                v = int(over[0])
+                raise ScenarioError(
+                    f"diagnosis.signals_use_bandwidth: vehicle {v + 1}'s signals need"
+                    f" {self.signal_rate[v]:g} bytes/s, not less than network.bandwidth ="
+                    f" {settings.bandwidth:g} bytes/s"
+                )
+        self.signals = HealthSignals(
+            d.listener, d.sender, nv, settings, faults,
+            sigma if cfg.signals_use_bandwidth else None, d.uses_acks, make_loss(), make_loss(),
+        )  # fmt: skip
+        lmax = max(graph.max_leaders, 1)
+        # (vehicle, leader slot) -> Healthy link (leader -> vehicle); padding -> n_links.
+        self._obs_link = np.full((nv, lmax), d.n_links, dtype=np.intp)
+        for i in range(nv):
+            for s, j in enumerate(graph.leaders(i)):
+                self._obs_link[i, s] = d.link(i, j)  # every control arc is a Healthy link
+        self._settle = int((self.signals._fwd + self.signals._rev).max(initial=0)) + 1
+        self.reset(np.random.default_rng(0))
+
+    def reset(self, rng: np.random.Generator) -> None:
+        """Start an episode: empty the signal queues, forget every belief, diagnose step 0."""
+        self.signals.reset(rng)
+        d = self.diagnoser
+        self.record = DiagnosisRecord(self.n_vehicles, self.faults.events, self.dt)
+        self._own_since = np.full(self.n_vehicles, NONE, dtype=np.int64)
+        self._link_since = np.full(d.n_links + 1, NONE, dtype=np.int64)
+        self._silent = np.zeros(d.n_links + 1, dtype=bool)
+        self._obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.belief: Belief | None = None
+        self.update(0)
+
+    def send(self, step: int) -> None:
+        """Emit the Healthy signals of ``step``."""
+        self.signals.send(step)
+
+    def deliver(self, step: int) -> None:
+        """Deliver what is due at ``step`` and update every vehicle's belief."""
+        self.signals.deliver(step)
+        self.update(step)
+
+    def update(self, step: int) -> None:
+        """Every vehicle's diagnosis at ``step`` (diagnosis.update of DESIGN §3)."""
+        self.step = step
+        if self.signals.static and step > self._settle and self.belief is not None:
+            self.record.last_step = step  # fixed delays: nothing can change any more
+            return
+        sig, d = self.signals, self.diagnoser
+        b = d.update(step, sig.healthy_age(step), sig.ack_age(step) if d.uses_acks else None)
+        own = b.own
+        self._own_since = np.where(own, np.where(self._own_since >= 0, self._own_since, step), NONE)
+        silent = self._silent
+        silent[: d.n_links] = b.silent
+        self._link_since[: d.n_links] = np.where(
+            b.silent,
+            np.where(self._link_since[: d.n_links] >= 0, self._link_since[: d.n_links], step),
+            NONE,
+        )
+        self.belief = b
+        self._obs = None
+        status = self.faults.status(step * self.dt)
+        self.record.add(
+            step, identified(b, d.listener, d.sender), status.tx_faulty | status.rx_faulty
+        )
+
+    def observation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every vehicle's diagnosis as observation arrays.
+
+        Returns:
+            Flags (N_v, 1 + L) [own device faulty, leader ∈ V_F^i …]; the time t (s) since which
+            each flag is set (−1 where unset); the own device (N_v, 2) [TX faulty, RX faulty].
+        """
+        if self._obs is None:
+            b = self.belief
+            assert b is not None
+            own = b.own
+            flags = np.concatenate([own[:, None], self._silent[self._obs_link]], axis=1)
+            since = np.concatenate(
+                [self._own_since[:, None], self._link_since[self._obs_link]], axis=1
+            )
+            since_s = np.where(since >= 0, np.round(since * self.dt, 9), -1.0)
+            device = np.stack([b.own_tx, b.own_rx], axis=1).astype(float)
+            self._obs = (flags.astype(float), since_s, device)
+        return self._obs

@@ -1,0 +1,185 @@
+"""Reliability of the diagnosers against simultaneous failures (§3.3, eqs. 3.1–3.4).
+
+A diagnoser misjudges a healthy vehicle i when every vehicle it relies on has failed at once:
+with N_n neighbours whose devices fail independently with probability p, i hears nobody and
+wrongly concludes its own device failed (rule 2 of §3.2.1). Hence
+
+- undirected (§3.2.1): R = 1 − p^{N_n}  (eqs. 3.1–3.2);
+- directed (§3.2.2): R = 1 − p^{N_l}  (eq. 3.3);
+- separate TX/RX (§3.2.3): the RX verdict fails when all N_l leaders' transmitters fail, the TX
+  verdict when all N_f listeners fail to acknowledge: R = 1 − [p^{N_l} + p^{N_f}] (eq. 3.4).
+
+Eq. 3.4 adds the two probabilities, a union bound: for independent failures the exact value is
+1 − [p^{N_l} + p^{N_f} − p^{N_l + N_f}] (:func:`exact_reliability`), which the Monte Carlo
+estimate converges to; the two differ by p^{N_l + N_f} (10⁻⁴ for p = 0.1, N_l = N_f = 2).
+
+The Monte Carlo estimate simulates the failures and applies the diagnosers' own decision rule
+(:func:`drhc_env.diagnosis.base.silent_all`) to what vehicle i would then hear, vectorized over
+trials with a seeded generator, and reports a Wilson score interval.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from statistics import NormalDist
+from typing import Any
+
+import numpy as np
+
+from drhc_env.diagnosis.base import silent_all
+
+GRAPHS = ("undirected", "directed", "txrx")
+CHUNK = 1 << 20
+"""Trials simulated per vectorized batch (bounds memory)."""
+
+
+def _check(graph: str, p: float, neighbours: int, followers: int | None) -> int:
+    if graph not in GRAPHS:
+        raise ValueError(f"--graph must be one of {list(GRAPHS)}, got {graph!r}")
+    if not 0.0 <= p <= 1.0 or math.isnan(p):
+        raise ValueError(f"--p must be a probability in [0, 1], got {p}")
+    if neighbours < 1:
+        raise ValueError(f"--neighbours must be an integer >= 1, got {neighbours}")
+    nf = neighbours if followers is None else followers
+    if nf < 1:
+        raise ValueError(f"--followers must be an integer >= 1, got {followers}")
+    return nf
+
+
+def formula_reliability(
+    graph: str, p: float, neighbours: int, followers: int | None = None
+) -> float:
+    """The thesis's reliability: eq. 3.2 (undirected), 3.3 (directed) or 3.4 (txrx).
+
+    Args:
+        graph: ``"undirected"``, ``"directed"`` or ``"txrx"``.
+        p: Failure probability of one communication device.
+        neighbours: N_n (undirected) or N_l (directed, txrx).
+        followers: N_f for ``"txrx"`` (default: ``neighbours``).
+    """
+    nf = _check(graph, p, neighbours, followers)
+    if graph == "txrx":
+        return 1.0 - (p**neighbours + p**nf)
+    return 1.0 - p**neighbours
+
+
+def exact_reliability(graph: str, p: float, neighbours: int, followers: int | None = None) -> float:
+    """The same quantity for independent failures (eq. 3.4 without the union bound)."""
+    nf = _check(graph, p, neighbours, followers)
+    if graph == "txrx":
+        return 1.0 - (p**neighbours + p**nf - p ** (neighbours + nf))
+    return 1.0 - p**neighbours
+
+
+def wilson_interval(successes: int, trials: int, confidence: float = 0.95) -> tuple[float, float]:
+    """Wilson score interval of a binomial proportion.
+
+    Args:
+        successes: Number of successes.
+        trials: Number of trials (> 0).
+        confidence: Two-sided confidence level in (0, 1).
+    """
+    if trials <= 0:
+        raise ValueError(f"trials must be > 0, got {trials}")
+    z = NormalDist().inv_cdf(0.5 + confidence / 2)
+    phat = successes / trials
+    denom = 1 + z * z / trials
+    centre = (phat + z * z / (2 * trials)) / denom
+    half = z * math.sqrt(phat * (1 - phat) / trials + z * z / (4 * trials * trials)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def simulate_misjudged(
+    graph: str,
+    p: float,
+    neighbours: int,
+    followers: int | None,
+    trials: int,
+    rng: np.random.Generator,
+) -> int:
+    """Number of trials in which the diagnoser misjudges a healthy vehicle.
+
+    Each trial draws the failure of every device vehicle i relies on: its N_n neighbours
+    (undirected) or N_l leaders' transmitters, and for ``"txrx"`` also the devices of its N_f
+    listeners that return the acknowledgments. Vehicle i hears from the healthy ones; it is
+    misjudged when :func:`~drhc_env.diagnosis.base.silent_all` fires for its RX (nobody heard)
+    or, for ``"txrx"``, for its TX (nobody acknowledged).
+    """
+    nf = _check(graph, p, neighbours, followers)
+    bad = 0
+    left = trials
+    while left > 0:
+        n = min(left, CHUNK)
+        heard = rng.random((n, neighbours)) >= p  # each neighbour's device works
+        wrong = silent_all(np.full(n, neighbours), heard.sum(axis=1))
+        if graph == "txrx":
+            acked = rng.random((n, nf)) >= p
+            wrong |= silent_all(np.full(n, nf), acked.sum(axis=1))
+        bad += int(np.count_nonzero(wrong))
+        left -= n
+    return bad
+
+
+@dataclass(frozen=True)
+class ReliabilityReport:
+    """Formula, exact value and Monte Carlo estimate of one configuration (§3.3)."""
+
+    graph: str
+    neighbours: int
+    followers: int
+    p: float
+    trials: int
+    seed: int
+    confidence: float
+    formula: float
+    equation: str
+    exact: float
+    monte_carlo: float
+    ci_low: float
+    ci_high: float
+    formula_in_ci: bool
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain dict (for ``--json``)."""
+        return asdict(self)
+
+
+def reliability_report(
+    graph: str,
+    neighbours: int,
+    p: float,
+    trials: int,
+    seed: int = 0,
+    followers: int | None = None,
+    confidence: float = 0.95,
+) -> ReliabilityReport:
+    """Compare the thesis's formula with a seeded Monte Carlo estimate.
+
+    Raises:
+        ValueError: naming the option for a bad graph, probability, neighbour or trial count.
+    """
+    if trials < 1:
+        raise ValueError(f"--trials must be an integer >= 1, got {trials}")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"--confidence must be in (0, 1), got {confidence}")
+    nf = _check(graph, p, neighbours, followers)
+    bad = simulate_misjudged(graph, p, neighbours, nf, trials, np.random.default_rng(seed))
+    lo, hi = wilson_interval(trials - bad, trials, confidence)
+    formula = formula_reliability(graph, p, neighbours, nf)
+    return ReliabilityReport(
+        graph=graph,
+        neighbours=neighbours,
+        followers=nf,
+        p=p,
+        trials=trials,
+        seed=seed,
+        confidence=confidence,
+        formula=formula,
+        equation={"undirected": "3.2", "directed": "3.3", "txrx": "3.4"}[graph],
+        exact=exact_reliability(graph, p, neighbours, nf),
+        monte_carlo=(trials - bad) / trials,
+        ci_low=lo,
+        ci_high=hi,
+        formula_in_ci=lo <= formula <= hi,
+    )
