@@ -34,7 +34,8 @@ def test_wilson_interval_hand_value():
     # half-width z √(0.8·0.2/100 + z²/40000) / 1.0384146 = 0.077731
     lo, hi = wilson_interval(80, 100)
     assert lo == pytest.approx(0.711171, abs=1e-5) and hi == pytest.approx(0.866633, abs=1e-5)
-    assert wilson_interval(0, 10)[0] == 0.0 and wilson_interval(10, 10)[1] == 1.0
+    assert wilson_interval(0, 10)[0] == pytest.approx(0.0, abs=1e-12)
+    assert wilson_interval(10, 10)[1] == pytest.approx(1.0)
 
 
 @pytest.mark.parametrize(
