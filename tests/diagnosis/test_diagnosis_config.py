@@ -19,7 +19,10 @@ def test_defaults_off_and_shipped_fault_scenarios_on():
     [
         ({"diagnosis__mode": "psychic"}, r"diagnosis.mode: expected one of \['off'"),
         ({"diagnosis__colour": 1}, r"diagnosis: unknown key\(s\) \['colour'\]"),
-        ({"diagnosis__extra_edges": [[1, 9]]}, r"extra_edges: vehicle 9 in \[1, 9\] does not exist"),
+        (
+            {"diagnosis__extra_edges": [[1, 9]]},
+            r"extra_edges: vehicle 9 in \[1, 9\] does not exist",
+        ),
         ({"diagnosis__extra_edges": [[2, 2]]}, "extra_edges: self-loop"),
         ({"diagnosis__extra_edges": "1-2"}, "extra_edges: expected a list"),
         ({"diagnosis__extra_edges": [[1, 2.5]]}, "each edge must be"),

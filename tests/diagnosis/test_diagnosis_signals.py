@@ -99,7 +99,9 @@ def test_signal_sizes_count_against_bandwidth_only_when_asked():
     # bandwidth_3: K = 1000 B, B = 500 B/s, δ = 1 s, two followers each with share 1/2
     _, free = _plan_delays()
     assert (free == math.ceil(1000 / (0.5 * 500))).all()  # 4 steps, as without diagnosis
-    env, counted = _plan_delays(diagnosis__signals_use_bandwidth=True, diagnosis__healthy_bytes=30.0)
+    env, counted = _plan_delays(
+        diagnosis__signals_use_bandwidth=True, diagnosis__healthy_bytes=30.0
+    )
     rate = 2 * 30.0 / 1.0  # two Healthy signals of 30 B per step
     assert (counted == math.ceil(1000 / (0.5 * (500 - rate)))).all()  # 5 steps
     used = env.log.bandwidth[: env.log.steps]
