@@ -12,12 +12,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from drhc_env.diagnosis.base import Belief, Diagnoser, identified
+from drhc_env.diagnosis.base import ACK_ON_TIME, Belief, Diagnoser, identified
 from drhc_env.diagnosis.config import DiagnosisConfig
 from drhc_env.diagnosis.factory import make_diagnoser
 from drhc_env.diagnosis.scoring import DiagnosisRecord
 from drhc_env.graph import InteractionGraph
-from drhc_env.network.faults import FaultSchedule
+from drhc_env.network.faults import DeviceStatus, FaultSchedule
 from drhc_env.network.lane import NONE
 from drhc_env.network.loss import LossModel
 from drhc_env.network.network import LinkSettings
@@ -92,6 +92,8 @@ class DiagnosisLayer:
         self._link_since = np.full(d.n_links + 1, NONE, dtype=np.int64)
         self._silent = np.zeros(d.n_links + 1, dtype=bool)
         self._obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._last_status: DeviceStatus | None = None
+        self._last_ages: tuple[np.ndarray, np.ndarray | None] = (np.empty(0), None)
         self.belief: Belief | None = None
         self.update(0)
 
@@ -111,7 +113,19 @@ class DiagnosisLayer:
             self.record.last_step = step  # fixed delays: nothing can change any more
             return
         sig, d = self.signals, self.diagnoser
-        b = d.update(step, sig.healthy_age(step), sig.ack_age(step) if d.uses_acks else None)
+        h_age = sig.healthy_age(step)
+        a_age = sig.ack_age(step) if d.uses_acks else None
+        status = self.faults.status(step * self.dt)
+        if (  # the same ages past the start-up steps give the same beliefs (the usual case)
+            step > ACK_ON_TIME
+            and status is self._last_status
+            and np.array_equal(h_age, self._last_ages[0])
+            and (a_age is None or np.array_equal(a_age, self._last_ages[1]))  # type: ignore[arg-type]
+        ):
+            self.record.last_step = step
+            return
+        self._last_status, self._last_ages = status, (h_age, a_age)
+        b = d.update(step, h_age, a_age)
         own = b.own
         self._own_since = np.where(own, np.where(self._own_since >= 0, self._own_since, step), NONE)
         silent = self._silent
@@ -123,7 +137,6 @@ class DiagnosisLayer:
         )
         self.belief = b
         self._obs = None
-        status = self.faults.status(step * self.dt)
         self.record.add(
             step, identified(b, d.listener, d.sender), status.tx_faulty | status.rx_faulty
         )

@@ -90,6 +90,7 @@ class FaultSchedule:
         self.n_vehicles = n_vehicles
         self.events = tuple(events)
         self._healthy = self._status(())
+        self._memo: dict[tuple[int, ...], DeviceStatus] = {(): self._healthy}
 
     def _status(self, active: tuple[FaultEvent, ...]) -> DeviceStatus:
         n = self.n_vehicles
@@ -111,4 +112,9 @@ class FaultSchedule:
         """Device status at time ``t`` (s)."""
         if not self.events:
             return self._healthy
-        return self._status(tuple(e for e in self.events if e.active(t)))
+        # The same set of active faults gives the same (read-only) status object.
+        key = tuple(k for k, e in enumerate(self.events) if e.active(t))
+        out = self._memo.get(key)
+        if out is None:
+            out = self._memo[key] = self._status(tuple(self.events[k] for k in key))
+        return out

@@ -109,6 +109,9 @@ class HealthSignals:
         """Delays never change: signal ages follow in closed form (no queues)."""
         self._fwd = self._healthy_delay[self.sender]
         self._rev = self._healthy_delay[self.listener]
+        self._delay_memo: dict[
+            tuple[int, bool], tuple[DeviceStatus, np.ndarray, np.ndarray | None]
+        ] = {}
         self.reset(np.random.default_rng(0))
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -129,11 +132,18 @@ class HealthSignals:
             forward: Healthy signals (sender → listener) if true, acknowledgments otherwise.
         """
         status = self.faults.status(step * self.settings.dt)
-        src, dst = (self.sender, self.listener) if forward else (self.listener, self.sender)
         base = self._fwd if forward else self._rev
         if not status.any:
             return base, None
-        return _degraded(status, src, dst, base, self._backup_delay)
+        key = (id(status), forward)  # statuses are memoized per set of active faults
+        hit = self._delay_memo.get(key)
+        if hit is None or hit[0] is not status:
+            src, dst = (self.sender, self.listener) if forward else (self.listener, self.sender)
+            hit = self._delay_memo[key] = (
+                status,
+                *_degraded(status, src, dst, base, self._backup_delay),
+            )
+        return hit[1], hit[2]
 
     def send(self, step: int) -> None:
         """Every sender emits its Healthy signal of ``step`` on each of its links."""
@@ -183,11 +193,11 @@ def _degraded(
     dst: np.ndarray,
     base: np.ndarray,
     backup: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray | None]:
     """Delays and blocked mask where the source's TX or the destination's RX has failed."""
     tx, rx = status.tx_faulty[src], status.rx_faulty[dst]
     degraded = tx | rx
     fixed = np.maximum(np.where(tx, status.tx_delay[src], 0), np.where(rx, status.rx_delay[dst], 0))
     delay = np.where(degraded, np.where(fixed > 0, fixed, backup[src]), base)
     blocked = (tx & status.no_backup_tx[src]) | (rx & status.no_backup_rx[dst])
-    return delay.astype(np.int64), blocked
+    return delay.astype(np.int64), blocked if blocked.any() else None

@@ -71,7 +71,8 @@ def _obs(ages, diagnosed=None, truth=None):
     obs = {
         "state": np.zeros(n),
         "target": np.array([5.0, 0, 5.0, 0]),
-        "leader_plans": np.stack([t * [1.0, 0, 0, 0], t * [0, 0, 1.0, 0]]) + [[[3, 0, -3, 0]]],
+        "leader_plans": np.stack([t * [1.0, 0, 0, 0], t * [0, 0, 1.0, 0]])
+        + np.array([3.0, 0, -3, 0]),
         "leader_ages": np.asarray(ages, dtype=float),
         "leader_offsets": spec.leader_offsets,
         "leader_targets": np.zeros((2, n)),

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from diagnosis_fleets import END, K0, K1, START, fleet, trace
 
 import drhc_env
 from drhc_env.diagnosis import DiagnosisGraphError, make_diagnoser
 from drhc_env.graph import InteractionGraph
-from diagnosis_fleets import END, K0, K1, START, fleet, trace
 
 V = 2  # 0-based: vehicle 3 fails
 
@@ -117,5 +117,5 @@ def test_txrx_needs_two_listeners_for_the_tx_rule():
 
 
 def test_diagnosis_error_is_a_scenario_error_at_construction():
-    with pytest.raises(drhc_env.ScenarioError, match="diagnosis.mode"):
+    with pytest.raises(drhc_env.ScenarioError, match=r"diagnosis\.mode"):
         drhc_env.parallel_env("hovercraft_6", diagnosis__mode="txrx")

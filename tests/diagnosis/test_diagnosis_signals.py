@@ -109,10 +109,19 @@ def test_signal_sizes_count_against_bandwidth_only_when_asked():
 
 
 def test_signals_larger_than_the_bandwidth_are_refused():
-    with pytest.raises(drhc_env.ScenarioError, match="signals_use_bandwidth.*vehicle 1"):
+    with pytest.raises(drhc_env.ScenarioError, match=r"signals_use_bandwidth: vehicle 1"):
         drhc_env.parallel_env(
             "bandwidth_3",
             diagnosis__mode="undirected",
             diagnosis__signals_use_bandwidth=True,
             diagnosis__healthy_bytes=300.0,
         )
+
+
+def test_quick_benchmark_reports_every_case():
+    from drhc_env.diagnosis.benchmark import CASES, diagnosis_benchmark
+
+    r = diagnosis_benchmark(quick=True)
+    assert set(r["env_agent_steps_per_s"]) == set(CASES)
+    assert all(v > 0 for v in r["env_agent_steps_per_s"].values())
+    assert len(r["overhead_vs_off"]) == 4 and r["monte_carlo_trials_per_s"] > 0
