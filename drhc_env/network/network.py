@@ -9,10 +9,10 @@ Per step k the :class:`Network`
 2. sends every vehicle's plan to its followers (the loss model may drop packets);
 3. delivers at k + 1 everything due, keeping the newest plan per link with its age.
 
-The Healthy signal of §3.2 travels in every plan packet, so the age of the newest packet on a link
-is the age of the newest Healthy signal. Each delivered packet is acknowledged (§3.2.3.2) over the
-reverse link, which follows the same channel rules; ``ack_age`` is the age, at the sender, of the
-newest acknowledged packet (2 steps on healthy links).
+Each delivered plan packet is acknowledged over the reverse link, which follows the same channel
+rules; ``ack_age`` is the age, at the sender, of the newest acknowledged packet (2 steps on healthy
+links). The separate Healthy and Acknowledgment signals of the diagnosers (§3.2) are in
+:mod:`drhc_env.network.signals`; their bytes may reduce the plans' bandwidth (``signal_rate``).
 """
 
 from __future__ import annotations
