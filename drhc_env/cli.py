@@ -129,6 +129,11 @@ def cmd_show(args: argparse.Namespace, console: Console) -> int:
             for f in cfg.faults
         ],
         "targets": {"mode": cfg.targets.mode, "knowledge": cfg.targets.knowledge},
+        "diagnosis": {
+            "mode": cfg.diagnosis.mode,
+            "extra_edges": [[i + 1, j + 1] for i, j in cfg.diagnosis.extra_edges],
+            "signals_use_bandwidth": cfg.diagnosis.signals_use_bandwidth,
+        },
     }
     if args.json:
         print(json.dumps(info, indent=2))

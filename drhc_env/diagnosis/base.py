@@ -29,9 +29,9 @@ from drhc_env.graph import InteractionGraph
 from drhc_env.scenarios.validate import ScenarioError
 
 HEALTHY_ON_TIME = 1
-"""A Healthy signal at most this many steps old was heard without (large) delay."""
+"""A Healthy signal at most this many steps old was heard without (large) delay (default)."""
 ACK_ON_TIME = 2
-"""An acknowledgment at most this many steps old arrived in time (§3.2.3.2)."""
+"""An acknowledgment at most this many steps old arrived in time (§3.2.3.2; default)."""
 
 
 class DiagnosisGraphError(ScenarioError):
@@ -83,6 +83,9 @@ class Diagnoser:
     Args:
         graph: The control interaction graph (its arcs carry plans leader → follower).
         extra_edges: Extra 0-based (listener, sender) pairs that carry Healthy signals only.
+        healthy_timeout: Largest age (steps) of an on-time Healthy signal (the "certain time"
+            τ_L ≥ δ of rule 2; 1 step in the thesis).
+        ack_timeout: Largest age (steps) of an on-time acknowledgment (2 in §3.2.3.2).
 
     Raises:
         DiagnosisGraphError: if a vehicle lacks the neighbours the diagnoser needs; the message
@@ -94,9 +97,14 @@ class Diagnoser:
     uses_acks: ClassVar[bool] = False
 
     def __init__(
-        self, graph: InteractionGraph, extra_edges: Iterable[tuple[int, int]] = ()
+        self,
+        graph: InteractionGraph,
+        extra_edges: Iterable[tuple[int, int]] = (),
+        healthy_timeout: int = HEALTHY_ON_TIME,
+        ack_timeout: int = ACK_ON_TIME,
     ) -> None:
         self.n_vehicles = nv = graph.n_vehicles
+        self.healthy_timeout, self.ack_timeout = int(healthy_timeout), int(ack_timeout)
         pairs = sorted(set(self.healthy_links(graph, tuple(extra_edges))))
         arr = np.asarray(pairs, dtype=np.intp).reshape(-1, 2)
         self.listener, self.sender = arr[:, 0].copy(), arr[:, 1].copy()
@@ -141,7 +149,7 @@ class Diagnoser:
         """Every vehicle's belief at ``step`` from the signal ages it holds (vectorized)."""
         return beliefs_from_ages(
             step, self.listener, self.sender, self.n_vehicles, healthy_age,
-            ack_age if self.uses_acks else None,
+            ack_age if self.uses_acks else None, self.healthy_timeout, self.ack_timeout,
         )  # fmt: skip
 
 
@@ -152,6 +160,8 @@ def beliefs_from_ages(
     n_vehicles: int,
     healthy_age: np.ndarray,
     ack_age: np.ndarray | None,
+    healthy_timeout: int = HEALTHY_ON_TIME,
+    ack_timeout: int = ACK_ON_TIME,
 ) -> Belief:
     """Apply the rules of §3.2.1 (and, with ``ack_age``, the TX rule of §3.2.3.2).
 
@@ -163,8 +173,10 @@ def beliefs_from_ages(
         healthy_age: (n_links,) age of the newest Healthy signal held (−1: none).
         ack_age: (n_links,) age at the sender of the newest acknowledgment (−1: none), or
             ``None`` for a single duplex device (TX and RX fail together).
+        healthy_timeout: Largest on-time age of a Healthy signal (steps).
+        ack_timeout: Largest on-time age of an acknowledgment (steps).
     """
-    on_time = (step < HEALTHY_ON_TIME) | ((healthy_age >= 0) & (healthy_age <= HEALTHY_ON_TIME))
+    on_time = (step < healthy_timeout) | ((healthy_age >= 0) & (healthy_age <= healthy_timeout))
     listens = np.bincount(listener, minlength=n_vehicles)
     heard = np.bincount(listener, on_time, minlength=n_vehicles)
     own_rx = silent_all(listens, heard)
@@ -172,7 +184,7 @@ def beliefs_from_ages(
     suspect = silent & ~own_rx[listener]
     if ack_age is None:
         return Belief(own_rx, own_rx, silent, suspect, np.zeros_like(silent))
-    acked = (step < ACK_ON_TIME) | ((ack_age >= 0) & (ack_age <= ACK_ON_TIME))
+    acked = (step < ack_timeout) | ((ack_age >= 0) & (ack_age <= ack_timeout))
     speaks = np.bincount(sender, minlength=n_vehicles)
     confirmed = np.bincount(sender, acked, minlength=n_vehicles)
     # With a failed receiver every acknowledgment is late too: the TX verdict is then open.

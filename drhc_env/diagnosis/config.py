@@ -8,6 +8,8 @@ Example (TOML)::
     healthy_bytes = 8.0    # size of one Healthy signal
     ack_bytes = 8.0        # size of one Acknowledgment
     signals_use_bandwidth = false
+    healthy_timeout_steps = 1      # on-time Healthy age (rule 2's "certain time"; thesis: 1)
+    ack_timeout_steps = 2          # on-time acknowledgment age (§3.2.3.2: 2)
 
 The Healthy signals travel on the control graph's links (both ways for the undirected
 diagnoser, and for ``txrx`` on an undirected graph) plus ``extra_edges``: §3.4 suggests a
@@ -40,6 +42,11 @@ class DiagnosisConfig:
         ack_bytes: Size of one Acknowledgment signal in bytes.
         signals_use_bandwidth: Whether the signals' bytes count against each vehicle's bandwidth
             B on bandwidth-limited links (eq. 7.37); otherwise they are taken as negligible.
+        healthy_timeout_steps: Largest age (steps) of a Healthy signal still heard "without
+            delay" (1 in the thesis: τ < δ). Larger values tolerate lost or jittered signals, or
+            a slow channel (set it to ``network.delay``), at that many steps of latency.
+        ack_timeout_steps: Largest age (steps) of an acknowledgment still in time (2 in
+            §3.2.3.2); at least ``healthy_timeout_steps + 1``.
     """
 
     mode: str = "off"
@@ -47,6 +54,8 @@ class DiagnosisConfig:
     healthy_bytes: float = 8.0
     ack_bytes: float = 8.0
     signals_use_bandwidth: bool = False
+    healthy_timeout_steps: int = 1
+    ack_timeout_steps: int = 2
 
     @property
     def enabled(self) -> bool:
@@ -61,7 +70,8 @@ def parse_diagnosis(raw: Mapping[str, Any], n_vehicles: int) -> DiagnosisConfig:
         ScenarioError: naming the key, its value and what was expected.
     """
     t = v.table(raw, "diagnosis", "")
-    keys = ["mode", "extra_edges", "healthy_bytes", "ack_bytes", "signals_use_bandwidth"]
+    keys = ["mode", "extra_edges", "healthy_bytes", "ack_bytes", "signals_use_bandwidth",
+            "healthy_timeout_steps", "ack_timeout_steps"]  # fmt: skip
     v.reject_unknown(t, keys, "diagnosis")
     w = "diagnosis."
     mode = v.choice(t, "mode", w, DIAGNOSIS_MODES, "off")
@@ -88,10 +98,19 @@ def parse_diagnosis(raw: Mapping[str, Any], n_vehicles: int) -> DiagnosisConfig:
         if i == j:
             raise ScenarioError(f"{w}extra_edges: self-loop {e} is not allowed")
         edges.append((i - 1, j - 1))
+    healthy_timeout = v.integer(t, "healthy_timeout_steps", w, 1, low=1)
+    ack_timeout = v.integer(t, "ack_timeout_steps", w, healthy_timeout + 1, low=2)
+    if ack_timeout <= healthy_timeout:
+        raise ScenarioError(
+            f"{w}ack_timeout_steps: an acknowledgment needs at least one step more than the"
+            f" Healthy signal it answers: expected >= {healthy_timeout + 1}, got {ack_timeout}"
+        )
     return DiagnosisConfig(
         mode=mode,
         extra_edges=tuple(edges),
         healthy_bytes=v.number(t, "healthy_bytes", w, 8.0, low=0),
         ack_bytes=v.number(t, "ack_bytes", w, 8.0, low=0),
         signals_use_bandwidth=v.boolean(t, "signals_use_bandwidth", w, False),
+        healthy_timeout_steps=healthy_timeout,
+        ack_timeout_steps=ack_timeout,
     )

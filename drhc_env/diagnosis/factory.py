@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 
-from drhc_env.diagnosis.base import Diagnoser
+from drhc_env.diagnosis.base import ACK_ON_TIME, HEALTHY_ON_TIME, Diagnoser
 from drhc_env.diagnosis.directed import DirectedDiagnoser
 from drhc_env.diagnosis.txrx import TxRxDiagnoser
 from drhc_env.diagnosis.undirected import UndirectedDiagnoser
@@ -19,9 +19,16 @@ DIAGNOSERS: dict[str, type[Diagnoser]] = {
 
 
 def make_diagnoser(
-    mode: str, graph: InteractionGraph, extra_edges: Iterable[tuple[int, int]] = ()
+    mode: str,
+    graph: InteractionGraph,
+    extra_edges: Iterable[tuple[int, int]] = (),
+    healthy_timeout: int = HEALTHY_ON_TIME,
+    ack_timeout: int = ACK_ON_TIME,
 ) -> Diagnoser:
     """The diagnoser of ``mode`` on ``graph`` (plus Healthy-only ``extra_edges``, 0-based).
+
+    ``healthy_timeout`` / ``ack_timeout``: largest on-time signal ages in steps (1 and 2 in
+    the thesis); see :class:`~drhc_env.diagnosis.base.Diagnoser`.
 
     Raises:
         ValueError: for an unknown mode (the message lists the known ones).
@@ -29,4 +36,4 @@ def make_diagnoser(
     """
     if mode not in DIAGNOSERS:
         raise ValueError(f"diagnosis.mode must be one of {sorted(DIAGNOSERS)}, got {mode!r}")
-    return DIAGNOSERS[mode](graph, extra_edges)
+    return DIAGNOSERS[mode](graph, extra_edges, healthy_timeout, ack_timeout)

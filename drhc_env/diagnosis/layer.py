@@ -12,10 +12,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from drhc_env.diagnosis.base import ACK_ON_TIME, Belief, Diagnoser, identified
+from drhc_env.diagnosis.base import Belief, Diagnoser, identified
 from drhc_env.diagnosis.config import DiagnosisConfig
 from drhc_env.diagnosis.factory import make_diagnoser
-from drhc_env.diagnosis.scoring import DiagnosisRecord
+from drhc_env.diagnosis.scoring import SCORED_MIN_STEPS, DiagnosisRecord
 from drhc_env.graph import InteractionGraph
 from drhc_env.network.faults import DeviceStatus, FaultSchedule
 from drhc_env.network.lane import NONE
@@ -50,7 +50,9 @@ class DiagnosisLayer:
         from drhc_env.scenarios.validate import ScenarioError
 
         self.config = cfg
-        self.diagnoser: Diagnoser = make_diagnoser(cfg.mode, graph, cfg.extra_edges)
+        self.diagnoser: Diagnoser = make_diagnoser(
+            cfg.mode, graph, cfg.extra_edges, cfg.healthy_timeout_steps, cfg.ack_timeout_steps
+        )
         d = self.diagnoser
         nv = self.n_vehicles = graph.n_vehicles
         self.dt = settings.dt
@@ -87,7 +89,9 @@ class DiagnosisLayer:
         """Start an episode: empty the signal queues, forget every belief, diagnose step 0."""
         self.signals.reset(rng)
         d = self.diagnoser
-        self.record = DiagnosisRecord(self.n_vehicles, self.faults.events, self.dt)
+        self.record = DiagnosisRecord(
+            self.n_vehicles, self.faults.events, self.dt, max(SCORED_MIN_STEPS, d.ack_timeout + 1)
+        )
         self._own_since = np.full(self.n_vehicles, NONE, dtype=np.int64)
         self._link_since = np.full(d.n_links + 1, NONE, dtype=np.int64)
         self._silent = np.zeros(d.n_links + 1, dtype=bool)
@@ -117,7 +121,7 @@ class DiagnosisLayer:
         a_age = sig.ack_age(step) if d.uses_acks else None
         status = self.faults.status(step * self.dt)
         if (  # the same ages past the start-up steps give the same beliefs (the usual case)
-            step > ACK_ON_TIME
+            step > d.ack_timeout
             and status is self._last_status
             and np.array_equal(h_age, self._last_ages[0])
             and (a_age is None or np.array_equal(a_age, self._last_ages[1]))  # type: ignore[arg-type]

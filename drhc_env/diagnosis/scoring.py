@@ -11,7 +11,7 @@ Definitions (per episode):
   (1 step for Healthy-signal detection, 2 for a TX fault found by a missing acknowledgment);
 - ``diagnosis_false_negatives``: scored fault events whose vehicle is never identified while the
   fault is active; an event is scored when it is active for at least 3 recorded steps (enough for
-  the slowest rule);
+  the slowest rule; more with a longer acknowledgment timeout);
 - ``diagnosis_false_positives``: false alarms, i.e. maximal runs of steps in which a vehicle is
   identified while its device is healthy at every step of the run and at the step before (a
   belief that outlives a recovery by one step is not an alarm).
@@ -33,8 +33,15 @@ SCORED_MIN_STEPS = 3
 class DiagnosisRecord:
     """Identified and true fault states of every vehicle, stored at the steps where they change."""
 
-    def __init__(self, n_vehicles: int, events: tuple[FaultEvent, ...], dt: float) -> None:
+    def __init__(
+        self,
+        n_vehicles: int,
+        events: tuple[FaultEvent, ...],
+        dt: float,
+        min_steps: int = SCORED_MIN_STEPS,
+    ) -> None:
         self.n_vehicles = n_vehicles
+        self.min_steps = min_steps
         self.events = events
         self.dt = dt
         self.steps: list[int] = []
@@ -81,7 +88,7 @@ class DiagnosisRecord:
                 if math.isinf(e.end)
                 else min(math.ceil(e.end / self.dt - 1e-9), k_end + 1)
             )
-            if k1 - k0 < SCORED_MIN_STEPS:
+            if k1 - k0 < self.min_steps:
                 continue
             hits = np.flatnonzero(ident[k0:k1, e.vehicle])
             if hits.size:

@@ -33,3 +33,14 @@ def test_defaults_off_and_shipped_fault_scenarios_on():
 def test_bad_values_name_the_key(overrides, match):
     with pytest.raises(ScenarioError, match=match):
         load_scenario("formation_lti_3", **overrides)
+
+
+def test_timeouts_default_to_the_thesis_and_are_checked():
+    cfg = load_scenario("formation_lti_3", diagnosis__healthy_timeout_steps=3).diagnosis
+    assert (cfg.healthy_timeout_steps, cfg.ack_timeout_steps) == (3, 4)
+    assert load_scenario("tube_lti_6").diagnosis.ack_timeout_steps == 2
+    with pytest.raises(ScenarioError, match=r"ack_timeout_steps: .* expected >= 4, got 3"):
+        load_scenario("formation_lti_3", diagnosis__healthy_timeout_steps=3,
+                      diagnosis__ack_timeout_steps=3)  # fmt: skip
+    with pytest.raises(ScenarioError, match="healthy_timeout_steps: expected an integer >= 1"):
+        load_scenario("formation_lti_3", diagnosis__healthy_timeout_steps=0)

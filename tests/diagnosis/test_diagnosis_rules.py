@@ -119,3 +119,26 @@ def test_txrx_needs_two_listeners_for_the_tx_rule():
 def test_diagnosis_error_is_a_scenario_error_at_construction():
     with pytest.raises(drhc_env.ScenarioError, match=r"diagnosis\.mode"):
         drhc_env.parallel_env("hovercraft_6", diagnosis__mode="txrx")
+
+
+def test_longer_timeouts_trade_latency_for_fewer_false_alarms():
+    lossy = {"loss": {"kind": "bernoulli", "p": 0.2}}
+    fault = [{"vehicle": V + 1, "start": START, "kind": "duplex", "delay": 6}]
+    alarms, latency = {}, {}
+    for timeout in (1, 3):
+        env = fleet("undirected", faults=fault, duration=6.0,
+                    diagnosis__healthy_timeout_steps=timeout, **lossy)  # fmt: skip
+        trace(env, seed=1)
+        m = drhc_env.episode_metrics(env.log)
+        alarms[timeout] = m["diagnosis_false_positives"]
+        clean = fleet("undirected", faults=fault, diagnosis__healthy_timeout_steps=timeout)
+        tr = trace(clean)
+        latency[timeout] = int(np.argmax(tr["flags"][K0:, V, 0]))
+    assert alarms[3] < alarms[1] and alarms[1] > 0
+    assert latency == {1: 1, 3: 3}
+
+
+def test_a_timeout_matched_to_a_slow_channel_keeps_it_healthy():
+    env = fleet("txrx", delay=3, diagnosis__healthy_timeout_steps=3, diagnosis__ack_timeout_steps=6)
+    tr = trace(env)
+    assert not tr["identified"].any() and not tr["flags"].any()
