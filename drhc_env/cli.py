@@ -21,6 +21,7 @@ from rich.text import Text
 import drhc_env
 from drhc_env.cli_run import cmd_run, jsonable, scenario_overrides
 from drhc_env.controller import BENCHMARK_GROUP, registered
+from drhc_env.diagnosis.config import DIAGNOSIS_MODES
 from drhc_env.scenarios import ScenarioError, list_scenarios, load_scenario
 
 PLUGIN_GROUPS = {"controllers": "drhc_env.controllers", "allocators": "drhc_env.allocators"}
@@ -258,6 +259,11 @@ def _add_scenario_overrides(p: argparse.ArgumentParser) -> None:
         " faults REPLACE the scenario's own faults",
     )
     p.add_argument("--duration", type=float, metavar="SEC", help="episode length in s")
+    p.add_argument(
+        "--diagnosis",
+        choices=DIAGNOSIS_MODES,
+        help="fault diagnoser of thesis Ch. 3 (overrides the scenario's [diagnosis] mode)",
+    )
 
 
 def _add_run_parser(sub: Any) -> None:

@@ -127,7 +127,7 @@ def check_controllers(settings: Mapping[str, Mapping[str, Any]]) -> None:
 
 
 def scenario_overrides(args: argparse.Namespace) -> dict[str, Any]:
-    """Scenario overrides of ``--delay``, ``--fault`` and ``--duration``.
+    """Scenario overrides of ``--delay``, ``--fault``, ``--duration`` and ``--diagnosis``.
 
     ``--fault`` items are parsed here; given at least once, they replace the scenario's faults.
 
@@ -141,6 +141,8 @@ def scenario_overrides(args: argparse.Namespace) -> dict[str, Any]:
         out["faults"] = [parse_fault(f) for f in args.fault]
     if getattr(args, "duration", None) is not None:
         out["duration"] = args.duration
+    if getattr(args, "diagnosis", None) is not None:
+        out["diagnosis__mode"] = args.diagnosis
     return out
 
 

@@ -26,6 +26,8 @@ from drhc_env.scenarios import validate as v
 from drhc_env.scenarios.validate import ScenarioError
 
 DIAGNOSIS_MODES = ("off", "undirected", "directed", "txrx")
+"""``diagnosis.mode`` values: ``"off"`` and the diagnosers of ``factory.DIAGNOSERS`` (kept
+literal here: this module is imported while the scenario package loads)."""
 
 
 @dataclass(frozen=True)

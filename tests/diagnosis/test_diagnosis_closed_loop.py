@@ -122,3 +122,14 @@ def test_run_json_and_table_report_the_diagnosis(capsys):
     assert main(args) == 0
     table = capsys.readouterr().out
     assert "diagnosis_false_positives" in table and "diagnosis_latency_mean" in table
+
+
+def test_run_diagnosis_option_and_graph_error(capsys):
+    args = ["run", "formation_lti_3", "-c", "delayed_drhc", "--diagnosis", "undirected",
+            "--fault", "2@1:6", "--duration", "3", "--json"]  # fmt: skip
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["diagnosis_latency_max"] == pytest.approx(0.1)
+    args = ["run", "hovercraft_6", "-c", "delayed_drhc", "--diagnosis", "directed"]
+    assert main(args) == 2
+    assert "N_l >= 2 fails for vehicle(s) 1 (N_l = 1)" in capsys.readouterr().err

@@ -44,3 +44,9 @@ def test_timeouts_default_to_the_thesis_and_are_checked():
                       diagnosis__ack_timeout_steps=3)  # fmt: skip
     with pytest.raises(ScenarioError, match="healthy_timeout_steps: expected an integer >= 1"):
         load_scenario("formation_lti_3", diagnosis__healthy_timeout_steps=0)
+
+
+def test_mode_list_matches_the_diagnosers():
+    from drhc_env.diagnosis import DIAGNOSERS, DIAGNOSIS_MODES
+
+    assert ("off", *DIAGNOSERS) == DIAGNOSIS_MODES
