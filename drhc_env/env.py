@@ -517,7 +517,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
             for i, a in enumerate(self.agents)
         }
         if self.diagnosis is not None:  # each vehicle's own diagnosis (Ch. 3, V_F^i of §4.1)
-            dflags, dsince, ddevice = (a.copy() for a in self.diagnosis.observation())
+            dflags, dsince, ddevice = self.diagnosis.observation()
             for i, a in enumerate(self.agents):
                 obs[a]["diagnosed_faults"] = dflags[i]
                 obs[a]["diagnosed_since"] = dsince[i]

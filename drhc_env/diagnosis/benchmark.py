@@ -1,8 +1,9 @@
 """``drhc-bench perf`` section ``diagnosis``: what the Ch. 3 layer costs per env step.
 
-Raw ``env.step`` agent-steps/s (random actions, medians of interleaved repeats) with the
-diagnoser off and on, on crossing_6 (fixed delays: the beliefs settle) and tube_lti_6 (a device
-fault: the signal queues run every step), and the Monte Carlo rate of the reliability estimate.
+Raw ``env.step`` agent-steps/s (zero inputs, so that episodes run their full length instead of
+diverging and measuring resets; medians of interleaved repeats) with the diagnoser off and on,
+on crossing_6 (fixed delays: the beliefs settle) and tube_lti_6 (a device fault from 5 s: the
+signal queues run every step), and the Monte Carlo rate of the reliability estimate.
 """
 
 from __future__ import annotations
@@ -15,7 +16,6 @@ from typing import Any
 import numpy as np
 
 import drhc_env
-from drhc_env.bench.throughput import agent_steps_per_second
 from drhc_env.diagnosis.reliability import simulate_misjudged
 
 CASES: dict[str, dict[str, Any]] = {
@@ -27,6 +27,19 @@ CASES: dict[str, dict[str, Any]] = {
     "tube_lti_6 txrx": {"scenario": "tube_lti_6", "diagnosis__mode": "txrx",
                         "graph__kind": "undirected"},
 }  # fmt: skip
+
+
+def zero_input_rate(env: Any, seconds: float) -> float:
+    """Agent-steps/s of ``env`` (``action_mode="u"``) stepped with u = 0 for ``seconds``."""
+    env.reset(seed=0)
+    zero = np.zeros(env.model.m)
+    n, t0 = 0, time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        if not env.agents:
+            env.reset()
+        env.step(dict.fromkeys(env.agents, zero))
+        n += env.n_vehicles
+    return n / (time.perf_counter() - t0)
 
 
 def diagnosis_benchmark(
@@ -41,7 +54,7 @@ def diagnosis_benchmark(
             say(f"diagnosis: {label}")
             kw = dict(case)
             env = drhc_env.parallel_env(kw.pop("scenario"), action_mode="u", **kw)
-            samples[label].append(agent_steps_per_second(env, seconds))
+            samples[label].append(zero_input_rate(env, seconds))
     rates = {k: statistics.median(v) for k, v in samples.items()}
     overhead = {
         f"{s} {mode}": rates[f"{s} off"] / rates[f"{s} {mode}"] - 1.0

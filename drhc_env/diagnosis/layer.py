@@ -95,7 +95,7 @@ class DiagnosisLayer:
         self._own_since = np.full(self.n_vehicles, NONE, dtype=np.int64)
         self._link_since = np.full(d.n_links + 1, NONE, dtype=np.int64)
         self._silent = np.zeros(d.n_links + 1, dtype=bool)
-        self._obs: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._obs: np.ndarray | None = None
         self._last_status: DeviceStatus | None = None
         self._last_ages: tuple[np.ndarray, np.ndarray | None] = (np.empty(0), None)
         self.belief: Belief | None = None
@@ -146,12 +146,18 @@ class DiagnosisLayer:
         )
 
     def observation(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every vehicle's diagnosis as observation arrays.
+        """Every vehicle's diagnosis as observation arrays (views of one fresh copy).
 
         Returns:
             Flags (N_v, 1 + L) [own device faulty, leader ∈ V_F^i …]; the time t (s) since which
             each flag is set (−1 where unset); the own device (N_v, 2) [TX faulty, RX faulty].
         """
+        block = self._block().copy()
+        w = self._obs_link.shape[1] + 1
+        return block[:, :w], block[:, w : 2 * w], block[:, 2 * w :]
+
+    def _block(self) -> np.ndarray:
+        """The three observation arrays side by side, recomputed only when a belief changed."""
         if self._obs is None:
             b = self.belief
             assert b is not None
@@ -161,6 +167,6 @@ class DiagnosisLayer:
                 [self._own_since[:, None], self._link_since[self._obs_link]], axis=1
             )
             since_s = np.where(since >= 0, np.round(since * self.dt, 9), -1.0)
-            device = np.stack([b.own_tx, b.own_rx], axis=1).astype(float)
-            self._obs = (flags.astype(float), since_s, device)
+            device = np.stack([b.own_tx, b.own_rx], axis=1)
+            self._obs = np.concatenate([flags, since_s, device], axis=1).astype(float)
         return self._obs

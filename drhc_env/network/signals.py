@@ -117,12 +117,14 @@ class HealthSignals:
     def reset(self, rng: np.random.Generator) -> None:
         """Empty every queue and start a new episode drawing from ``rng``."""
         self.rng = rng
+        self.loss.reset(self.n_links, rng)
+        self.ack_loss.reset(self.n_links, rng)
+        if self.static:  # ages in closed form: no queues needed
+            return
         self.healthy = MessageLane(self.n_links, self._lane_delay)
         self.acks = MessageLane(self.n_links, self._lane_delay)
         self._ack_value = np.full((self.acks.size, self.n_links), NONE, dtype=np.int64)
         self.acked_sent = np.full(self.n_links, NONE, dtype=np.int64)
-        self.loss.reset(self.n_links, rng)
-        self.ack_loss.reset(self.n_links, rng)
 
     def delays(self, step: int, forward: bool) -> tuple[np.ndarray, np.ndarray | None]:
         """Per-link delay (steps, no jitter) and blocked mask of the signals sent at ``step``.
