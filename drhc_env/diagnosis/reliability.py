@@ -13,9 +13,9 @@ Eq. 3.4 adds the two probabilities, a union bound: for independent failures the 
 1 − [p^{N_l} + p^{N_f} − p^{N_l + N_f}] (:func:`exact_reliability`), which the Monte Carlo
 estimate converges to; the two differ by p^{N_l + N_f} (10⁻⁴ for p = 0.1, N_l = N_f = 2).
 
-The Monte Carlo estimate simulates the failures and applies the diagnosers' own decision rule
-(:func:`drhc_env.diagnosis.base.silent_all`) to what vehicle i would then hear, vectorized over
-trials with a seeded generator, and reports a Wilson score interval.
+The Monte Carlo estimate simulates the failures on a star graph around vehicle i and runs the
+diagnosers' own rules (:func:`drhc_env.diagnosis.base.beliefs_from_ages`) on the signal ages
+that result, vectorized over trials with a seeded generator, and reports a Wilson interval.
 """
 
 from __future__ import annotations
@@ -27,10 +27,10 @@ from typing import Any
 
 import numpy as np
 
-from drhc_env.diagnosis.base import silent_all
+from drhc_env.diagnosis.base import ACK_ON_TIME, beliefs_from_ages
 
 GRAPHS = ("undirected", "directed", "txrx")
-CHUNK = 1 << 20
+CHUNK = 1 << 18
 """Trials simulated per vectorized batch (bounds memory)."""
 
 
@@ -100,25 +100,45 @@ def simulate_misjudged(
 ) -> int:
     """Number of trials in which the diagnoser misjudges a healthy vehicle.
 
-    Each trial draws the failure of every device vehicle i relies on: its N_n neighbours
-    (undirected) or N_l leaders' transmitters, and for ``"txrx"`` also the devices of its N_f
-    listeners that return the acknowledgments. Vehicle i hears from the healthy ones; it is
-    misjudged when :func:`~drhc_env.diagnosis.base.silent_all` fires for its RX (nobody heard)
-    or, for ``"txrx"``, for its TX (nobody acknowledged).
+    Each trial is a star graph: a healthy vehicle i listening to N_l (= N_n) vehicles and, for
+    ``"txrx"``, heard by N_f others that acknowledge its Healthy signals. Every one of those
+    devices fails independently with probability p; a failed sender's Healthy signal and a failed
+    listener's acknowledgment arrive late. The diagnosers' own rules
+    (:func:`~drhc_env.diagnosis.base.beliefs_from_ages`, all trials at once as disjoint stars)
+    then give i's verdict; a trial counts when i concludes its own device failed.
     """
     nf = _check(graph, p, neighbours, followers)
+    nl = neighbours
+    txrx = graph == "txrx"
     bad = 0
     left = trials
     while left > 0:
         n = min(left, CHUNK)
-        heard = rng.random((n, neighbours)) >= p  # each neighbour's device works
-        wrong = silent_all(np.full(n, neighbours), heard.sum(axis=1))
-        if graph == "txrx":
-            acked = rng.random((n, nf)) >= p
-            wrong |= silent_all(np.full(n, nf), acked.sum(axis=1))
-        bad += int(np.count_nonzero(wrong))
+        bad += int(np.count_nonzero(_misjudged_stars(n, nl, nf if txrx else 0, p, rng)))
         left -= n
     return bad
+
+
+def _misjudged_stars(n: int, nl: int, nf: int, p: float, rng: np.random.Generator) -> np.ndarray:
+    """(n,) whether the centre of each of ``n`` disjoint stars misjudges itself.
+
+    Star t has centre t, senders n + t·nl + (0 … nl−1) and listeners n + n·nl + t·nf + (0 … nf−1).
+    """
+    centre = np.arange(n)
+    senders = n + np.arange(n * nl)
+    listeners = n + n * nl + np.arange(n * nf)
+    listener = np.concatenate([np.repeat(centre, nl), listeners])
+    sender = np.concatenate([senders, np.repeat(centre, nf)])
+    late_healthy = rng.random(n * nl) < p  # a failed sender's Healthy signal is late
+    healthy_age = np.concatenate([np.where(late_healthy, 2, 1), np.ones(n * nf, dtype=np.int64)])
+    ack_age = None
+    if nf:
+        late_ack = rng.random(n * nf) < p  # a failed listener does not acknowledge in time
+        ack_age = np.concatenate([np.full(n * nl, 2), np.where(late_ack, 3, 2)])
+    nv = n + n * nl + n * nf
+    belief = beliefs_from_ages(ACK_ON_TIME + 1, listener, sender, nv, healthy_age, ack_age)
+    out: np.ndarray = belief.own[:n]
+    return out
 
 
 @dataclass(frozen=True)
