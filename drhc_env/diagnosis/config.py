@@ -8,8 +8,8 @@ Example (TOML)::
     healthy_bytes = 8.0    # size of one Healthy signal
     ack_bytes = 8.0        # size of one Acknowledgment
     signals_use_bandwidth = false
-    healthy_timeout_steps = 1      # on-time Healthy age (rule 2's "certain time"; thesis: 1)
-    ack_timeout_steps = 2          # on-time acknowledgment age (§3.2.3.2: 2)
+    healthy_timeout_steps = 1  # on-time Healthy age (rule 2's "certain time"; thesis: 1)
+    ack_timeout_steps = 2      # on-time acknowledgment age (§3.2.3.2: 2; default: 2x the above)
 
 The Healthy signals travel on the control graph's links (both ways for the undirected
 diagnoser, and for ``txrx`` on an undirected graph) plus ``extra_edges``: §3.4 suggests a
@@ -48,7 +48,8 @@ class DiagnosisConfig:
             delay" (1 in the thesis: τ < δ). Larger values tolerate lost or jittered signals, or
             a slow channel (set it to ``network.delay``), at that many steps of latency.
         ack_timeout_steps: Largest age (steps) of an acknowledgment still in time (2 in
-            §3.2.3.2); at least ``healthy_timeout_steps + 1``.
+            §3.2.3.2); at least ``healthy_timeout_steps + 1``; by default twice the Healthy
+            timeout (there and back on the same channel).
     """
 
     mode: str = "off"
@@ -101,7 +102,7 @@ def parse_diagnosis(raw: Mapping[str, Any], n_vehicles: int) -> DiagnosisConfig:
             raise ScenarioError(f"{w}extra_edges: self-loop {e} is not allowed")
         edges.append((i - 1, j - 1))
     healthy_timeout = v.integer(t, "healthy_timeout_steps", w, 1, low=1)
-    ack_timeout = v.integer(t, "ack_timeout_steps", w, healthy_timeout + 1, low=2)
+    ack_timeout = v.integer(t, "ack_timeout_steps", w, 2 * healthy_timeout, low=2)
     if ack_timeout <= healthy_timeout:
         raise ScenarioError(
             f"{w}ack_timeout_steps: an acknowledgment needs at least one step more than the"

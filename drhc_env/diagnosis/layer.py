@@ -82,7 +82,7 @@ class DiagnosisLayer:
         for i in range(nv):
             for s, j in enumerate(graph.leaders(i)):
                 self._obs_link[i, s] = d.link(i, j)  # every control arc is a Healthy link
-        self._settle = int((self.signals._fwd + self.signals._rev).max(initial=0)) + 1
+        self._settle = self.signals.settle_step + 1
         self.reset(np.random.default_rng(0))
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -112,7 +112,6 @@ class DiagnosisLayer:
 
     def update(self, step: int) -> None:
         """Every vehicle's diagnosis at ``step`` (diagnosis.update of DESIGN §3)."""
-        self.step = step
         if self.signals.static and step > self._settle and self.belief is not None:
             self.record.last_step = step  # fixed delays: nothing can change any more
             return

@@ -109,6 +109,8 @@ class HealthSignals:
         """Delays never change: signal ages follow in closed form (no queues)."""
         self._fwd = self._healthy_delay[self.sender]
         self._rev = self._healthy_delay[self.listener]
+        self.settle_step = int((self._fwd + (self._rev if with_acks else 0)).max(initial=0))
+        """With :attr:`static` delays: the step from which every signal age stays constant."""
         self._delay_memo: dict[
             tuple[int, bool], tuple[DeviceStatus, np.ndarray, np.ndarray | None]
         ] = {}

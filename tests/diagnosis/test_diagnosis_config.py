@@ -37,7 +37,7 @@ def test_bad_values_name_the_key(overrides, match):
 
 def test_timeouts_default_to_the_thesis_and_are_checked():
     cfg = load_scenario("formation_lti_3", diagnosis__healthy_timeout_steps=3).diagnosis
-    assert (cfg.healthy_timeout_steps, cfg.ack_timeout_steps) == (3, 4)
+    assert (cfg.healthy_timeout_steps, cfg.ack_timeout_steps) == (3, 6)  # there and back
     assert load_scenario("tube_lti_6").diagnosis.ack_timeout_steps == 2
     with pytest.raises(ScenarioError, match=r"ack_timeout_steps: .* expected >= 4, got 3"):
         load_scenario("formation_lti_3", diagnosis__healthy_timeout_steps=3,

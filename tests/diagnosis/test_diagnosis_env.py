@@ -119,3 +119,33 @@ def test_a_single_duplex_fault_is_found_in_one_step(graph, data):
     m = drhc_env.episode_metrics(env.log)
     assert m["diagnosis_latency_max"] == pytest.approx(env.dt)
     assert m["diagnosis_false_positives"] == 0 and m["diagnosis_false_negatives"] == 0
+
+
+@pytest.mark.parametrize("mode", ["undirected", "txrx"])
+def test_cached_beliefs_equal_a_recomputation_every_step(mode):
+    """The layer reuses beliefs while the signal ages do not change; check it against the rules
+    applied afresh to the ages at every step (faults starting and ending, lossy links)."""
+    faults = [{"vehicle": 2, "start": 0.5, "end": 1.2, "kind": "tx", "delay": 4},
+              {"vehicle": 5, "start": 1.5, "kind": "duplex"}]  # fmt: skip
+    env = fleet(mode, faults=faults, loss={"kind": "bernoulli", "p": 0.05})
+    obs, _ = env.reset(seed=2)
+    layer, zero = env.diagnosis, np.zeros(2)
+    d, sig = layer.diagnoser, layer.signals
+    while env.agents:
+        k = env.k
+        fresh = d.update(k, sig.healthy_age(k), sig.ack_age(k) if d.uses_acks else None)
+        got = np.array([obs[a]["diagnosed_faults"][0] for a in env.possible_agents])
+        np.testing.assert_array_equal(got, fresh.own, err_msg=f"step {k}")
+        obs, *_ = env.step(dict.fromkeys(env.agents, zero))
+
+
+def test_fixed_delay_shortcut_equals_the_queues():
+    """No faults, fixed delays: signal ages in closed form; a zero-loss model forces the queues."""
+    fast = fleet("txrx", delay=2, diagnosis__healthy_timeout_steps=2)
+    slow = fleet("txrx", delay=2, diagnosis__healthy_timeout_steps=2,
+                 loss={"kind": "bernoulli", "p": 0.0})  # fmt: skip
+    assert fast.diagnosis.signals.static and not slow.diagnosis.signals.static
+    a, b = trace(fast), trace(slow)
+    assert not a["identified"].any()  # Healthy 2 steps out, acknowledgment 2 back: in time
+    for key in a:
+        np.testing.assert_array_equal(a[key], b[key])

@@ -139,6 +139,6 @@ def test_longer_timeouts_trade_latency_for_fewer_false_alarms():
 
 
 def test_a_timeout_matched_to_a_slow_channel_keeps_it_healthy():
-    env = fleet("txrx", delay=3, diagnosis__healthy_timeout_steps=3, diagnosis__ack_timeout_steps=6)
+    env = fleet("txrx", delay=3, diagnosis__healthy_timeout_steps=3)  # acks: 6 steps by default
     tr = trace(env)
     assert not tr["identified"].any() and not tr["flags"].any()
