@@ -13,6 +13,19 @@ DT = 0.1  # formation_lti_6
 START, END = 1.0, 2.0  # fault window (s): steps 10 … 19
 K0, K1 = 10, 20
 
+# (mode, fault kind) -> (does the faulty vehicle itself conclude so?, TX flag, RX flag, latency)
+CASES = {
+    ("undirected", "duplex"): (True, 1, 1, 1),
+    ("undirected", "rx"): (True, 1, 1, 1),
+    ("undirected", "tx"): (False, 0, 0, 1),  # one device: only the neighbours can tell
+    ("directed", "duplex"): (True, 1, 1, 1),
+    ("directed", "rx"): (True, 1, 1, 1),
+    ("directed", "tx"): (False, 0, 0, 1),
+    ("txrx", "tx"): (True, 1, 0, 2),  # missing acknowledgment after two steps (§3.2.3.2)
+    ("txrx", "rx"): (True, 0, 1, 1),
+    ("txrx", "duplex"): (True, 0, 1, 1),  # RX found; late acks then explained by the RX
+}
+
 
 def ring_edges(n: int = N) -> list[list[int]]:
     """Undirected ring 1-2-…-n-1 (every vehicle has N_n = 2)."""

@@ -6,7 +6,7 @@ import pickle
 
 import numpy as np
 import pytest
-from diagnosis_fleets import N, fleet, trace
+from diagnosis_fleets import CASES, N, fleet, trace
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -104,18 +104,27 @@ def test_no_false_positive_on_a_fault_free_network(graph, mode, seed):
     assert drhc_env.episode_metrics(env.log)["diagnosis_false_positives"] == 0
 
 
-@settings(max_examples=15, deadline=None)
-@given(graphs(), st.data())
-def test_a_single_duplex_fault_is_found_in_one_step(graph, data):
+@settings(max_examples=25, deadline=None)
+@given(graphs(), st.sampled_from(sorted(CASES)), st.data())
+def test_a_single_fault_is_found_within_its_latency(graph, case, data):
+    """Any graph with N_n >= 2, any diagnoser, any fault kind: the table of the rule tests."""
     n, edges = graph
+    mode, kind = case
+    own_expected, tx, rx, latency = CASES[case]
     v = data.draw(st.integers(1, n))
     start = data.draw(st.sampled_from([0.3, 0.5, 1.0]))
-    env = _env(n, edges, "undirected", [{"vehicle": v, "start": start, "delay": 3}])
+    fault = {"vehicle": v, "start": start, "kind": kind, "delay": data.draw(st.integers(2, 6))}
+    env = _env(n, edges, mode, [fault])
     tr = trace(env)
     k0 = round(start / env.dt)
-    assert tr["identified"][k0 + 1 :, v - 1].all()
+    assert tr["identified"][k0 + 1 :, v - 1].all() and not tr["identified"][: k0 + 1].any()
     assert not np.delete(tr["identified"], v - 1, axis=1).any()
-    assert tr["flags"][k0 + 1 :, v - 1, 0].all()
+    own = tr["flags"][:, v - 1, 0]
+    if own_expected:
+        assert own[k0 + latency :].all() and not own[: k0 + latency].any()
+        assert (tr["device"][k0 + latency :, v - 1] == [tx, rx]).all()
+    else:
+        assert not own.any()
     m = drhc_env.episode_metrics(env.log)
     assert m["diagnosis_latency_max"] == pytest.approx(env.dt)
     assert m["diagnosis_false_positives"] == 0 and m["diagnosis_false_negatives"] == 0

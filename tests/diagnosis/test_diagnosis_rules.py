@@ -4,26 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from diagnosis_fleets import END, K0, K1, START, fleet, trace
+from diagnosis_fleets import CASES, END, K0, K1, START, fleet, trace
 
 import drhc_env
 from drhc_env.diagnosis import DiagnosisGraphError, make_diagnoser
 from drhc_env.graph import InteractionGraph
 
 V = 2  # 0-based: vehicle 3 fails
-
-# (mode, fault kind) -> (does the faulty vehicle itself conclude so?, TX flag, RX flag, latency)
-CASES = {
-    ("undirected", "duplex"): (True, 1, 1, 1),
-    ("undirected", "rx"): (True, 1, 1, 1),
-    ("undirected", "tx"): (False, 0, 0, 1),  # one device: only the neighbours can tell
-    ("directed", "duplex"): (True, 1, 1, 1),
-    ("directed", "rx"): (True, 1, 1, 1),
-    ("directed", "tx"): (False, 0, 0, 1),
-    ("txrx", "tx"): (True, 1, 0, 2),  # missing acknowledgment after two steps (§3.2.3.2)
-    ("txrx", "rx"): (True, 0, 1, 1),
-    ("txrx", "duplex"): (True, 0, 1, 1),  # RX found; late acks then explained by the RX
-}
 
 
 @pytest.mark.parametrize("directed", [False, True], ids=["undirected_graph", "directed_graph"])
