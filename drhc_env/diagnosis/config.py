@@ -22,6 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from drhc_env.graph import InteractionGraph
 from drhc_env.scenarios import validate as v
 from drhc_env.scenarios.validate import ScenarioError
 
@@ -66,11 +67,20 @@ class DiagnosisConfig:
         return self.mode != "off"
 
 
-def parse_diagnosis(raw: Mapping[str, Any], n_vehicles: int) -> DiagnosisConfig:
+def parse_diagnosis(
+    raw: Mapping[str, Any], n_vehicles: int, graph: InteractionGraph | None = None
+) -> DiagnosisConfig:
     """Validate the ``[diagnosis]`` table of a scenario (absent: diagnosis off).
 
+    Args:
+        raw: The scenario table.
+        n_vehicles: Fleet size.
+        graph: The control graph; if given, the chosen diagnoser's neighbour condition is
+            checked now (configuration time) rather than when the env is built.
+
     Raises:
-        ScenarioError: naming the key, its value and what was expected.
+        ScenarioError: naming the key, its value and what was expected, or the vehicles that
+            lack the neighbours the diagnoser needs.
     """
     t = v.table(raw, "diagnosis", "")
     keys = ["mode", "extra_edges", "healthy_bytes", "ack_bytes", "signals_use_bandwidth",
@@ -108,7 +118,7 @@ def parse_diagnosis(raw: Mapping[str, Any], n_vehicles: int) -> DiagnosisConfig:
             f"{w}ack_timeout_steps: an acknowledgment needs at least one step more than the"
             f" Healthy signal it answers: expected >= {healthy_timeout + 1}, got {ack_timeout}"
         )
-    return DiagnosisConfig(
+    cfg = DiagnosisConfig(
         mode=mode,
         extra_edges=tuple(edges),
         healthy_bytes=v.number(t, "healthy_bytes", w, 8.0, low=0),
@@ -117,3 +127,8 @@ def parse_diagnosis(raw: Mapping[str, Any], n_vehicles: int) -> DiagnosisConfig:
         healthy_timeout_steps=healthy_timeout,
         ack_timeout_steps=ack_timeout,
     )
+    if graph is not None and cfg.enabled:
+        from drhc_env.diagnosis.factory import make_diagnoser  # (not at import: a cycle)
+
+        make_diagnoser(mode, graph, cfg.extra_edges)  # raises DiagnosisGraphError
+    return cfg

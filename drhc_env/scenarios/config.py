@@ -399,7 +399,7 @@ def parse_scenario(raw: Mapping[str, Any], origin: str = "<scenario>") -> Scenar
             faults=_faults(raw, n),
             safety=_safety(raw),
             raw=dict(raw),
-            diagnosis=parse_diagnosis(raw, n),
+            diagnosis=parse_diagnosis(raw, n, graph),
         )
     except ScenarioError as e:
         raise ScenarioError(f"{origin}: {e}") from None

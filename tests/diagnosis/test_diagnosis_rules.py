@@ -64,7 +64,10 @@ def test_v_f_holds_the_faulty_leader_or_all_leaders(mode):
 
 
 def test_undirected_refuses_vehicles_with_one_neighbour():
-    with pytest.raises(DiagnosisGraphError) as e:
+    with pytest.raises(drhc_env.ScenarioError) as e:  # already when the scenario is read
+        drhc_env.load_scenario("formation_lti_6", diagnosis__mode="undirected")
+    assert str(e.value).startswith("formation_lti_6.toml: diagnosis.mode:")
+    with pytest.raises(drhc_env.ScenarioError) as e:
         drhc_env.parallel_env("formation_lti_6", diagnosis__mode="undirected")
     msg = str(e.value)  # eq. 2.37: vehicles 1, 5 and 6 have a single neighbour
     for v in (1, 5, 6):
@@ -83,7 +86,7 @@ def test_extra_healthy_edges_make_a_graph_diagnosable():
 
 
 def test_directed_refuses_pure_leaders_and_single_leaders():
-    with pytest.raises(DiagnosisGraphError) as e:
+    with pytest.raises(drhc_env.ScenarioError) as e:
         drhc_env.parallel_env("hovercraft_6", diagnosis__mode="directed")
     for v in range(1, 7):  # every vehicle of eq. 4.10 has exactly one leader
         assert f"{v} (N_l = 1)" in str(e.value)
