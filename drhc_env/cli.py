@@ -22,6 +22,7 @@ import drhc_env
 from drhc_env.cli_run import cmd_run, jsonable, scenario_overrides
 from drhc_env.cli_sweep import add_sweep_parser
 from drhc_env.controller import BENCHMARK_GROUP, registered
+from drhc_env.diagnosis.config import DIAGNOSIS_MODES
 from drhc_env.scenarios import ScenarioError, list_scenarios, load_scenario
 
 PLUGIN_GROUPS = {"controllers": "drhc_env.controllers", "allocators": "drhc_env.allocators"}
@@ -130,6 +131,11 @@ def cmd_show(args: argparse.Namespace, console: Console) -> int:
             for f in cfg.faults
         ],
         "targets": {"mode": cfg.targets.mode, "knowledge": cfg.targets.knowledge},
+        "diagnosis": {
+            "mode": cfg.diagnosis.mode,
+            "extra_edges": [[i + 1, j + 1] for i, j in cfg.diagnosis.extra_edges],
+            "signals_use_bandwidth": cfg.diagnosis.signals_use_bandwidth,
+        },
     }
     if args.json:
         print(json.dumps(info, indent=2))
@@ -255,6 +261,11 @@ def _add_scenario_overrides(p: argparse.ArgumentParser, with_delay: bool = True)
         " faults REPLACE the scenario's own faults",
     )
     p.add_argument("--duration", type=float, metavar="SEC", help="episode length in s")
+    p.add_argument(
+        "--diagnosis",
+        choices=DIAGNOSIS_MODES,
+        help="fault diagnoser of thesis Ch. 3 (overrides the scenario's [diagnosis] mode)",
+    )
 
 
 def _add_run_parser(sub: Any) -> None:
@@ -332,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     pf.add_argument("--quick", action="store_true", help="short solver episodes (smoke test)")
     pf.set_defaults(func=cmd_perf)
+    from drhc_env.cli_reliability import add_reliability_parser
+
+    add_reliability_parser(sub)
     return p
 
 
