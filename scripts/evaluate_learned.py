@@ -85,10 +85,10 @@ def _ppo_factory(model: str) -> Callable[..., Any]:
 
 
 def table(title: str, rows: list[dict[str, Any]]) -> Table:
-    t = Table(title=title)
+    t = Table(title=title, caption="mean ± half-width of the 95 % CI over the held-out seeds")
     t.add_column("policy")
     for m in METRICS:
-        t.add_column(f"{m} (mean ± 95 % CI)", justify="right")
+        t.add_column(m, justify="right")
     for name in dict.fromkeys(r["policy"] for r in rows):
         cells = []
         for m in METRICS:
@@ -110,7 +110,7 @@ def main() -> None:
     p.add_argument("--csv", type=Path, default=None, help="write every episode's row here")
     args = p.parse_args()
     seeds = rng_seeds(args.seed, args.episodes)
-    console = Console()
+    console = Console(width=150)
     rows: list[dict[str, Any]] = []
     if args.part in ("controller", "both"):
         meta = read_metadata(Path(args.controller_model or SHIPPED_CONTROLLER))

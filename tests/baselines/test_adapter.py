@@ -106,3 +106,12 @@ def test_fleet_copies_are_seeded_reproducibly_and_differ():
     a, b = first_obs(), first_obs()
     np.testing.assert_array_equal(a, b)
     assert not np.allclose(a[:3], a[3:])  # the copies start from different jitters
+
+
+def test_training_benchmark_reports_throughput():
+    from baselines.benchmark import training_benchmark
+
+    out = training_benchmark(quick=True)
+    for part in ("controller_formation_lti_3", "allocator_bandwidth_3"):
+        assert out[part]["env_agent_steps_per_s"] > 0
+        assert out[part]["ppo_agent_steps_per_s"] > 0

@@ -49,7 +49,8 @@ def test_evaluation_script_prints_means_with_confidence_intervals(tmp_path: Path
         "evaluate_learned.py",
         *("--episodes", "2", "--max-cycles", "8", "--csv", str(path)),
     )
-    assert "95 % CI" in text and "delayed_drhc" in text and "equal" in text
+    for word in ("95 % CI", "cooperation_cost_mean", "delayed_drhc", "equal", "random"):
+        assert word in text
     with path.open() as fh:
         rows = list(csv.DictReader(fh))
     policies = {(r["scenario"], r["policy"]) for r in rows}
