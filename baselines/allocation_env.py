@@ -6,8 +6,8 @@ Two views of the same task, one code path:
   agent that sets its shares among its followers each step. This is what the shipped ``ppo``
   allocator is trained on, through :class:`baselines.adapters.ParallelVecEnv` (PPO with
   parameter sharing): at deployment every vehicle runs the same policy at the same time, so
-  training must see the others' learned shares too — a single ego next to equal-split vehicles
-  learned splits that hurt once every vehicle used them (measured, see the README).
+  training sees the others' learned shares too, which a single ego next to equal-split
+  vehicles would not.
 - :class:`BandwidthAllocationEnv` (Gymnasium ``Env``, registered as
   ``drhc/BandwidthAllocation-v0``): one *ego* vehicle's shares are the action, the others keep
   the equal split of eq. 7.40. The ego is drawn per episode from the env's

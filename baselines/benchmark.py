@@ -57,25 +57,33 @@ def training_benchmark(
     with tempfile.TemporaryDirectory() as tmp:
         common: dict[str, Any] = {"tensorboard_log": None, "progress_bar": False}
         say("PPO controller training (formation_lti_3, d = 10)")
+        small: dict[str, Any] = {"n_steps": 32, "batch_size": 32, "n_copies": 1} if quick else {}
         ccfg = ControllerTrainConfig(
-            total_timesteps=3_000 if quick else 60_000, out=str(Path(tmp) / "c.zip"), **common
+            total_timesteps=300 if quick else 60_000,
+            out=str(Path(tmp) / "c.zip"),
+            **common,
+            **small,
         )
         c = train_controller(ccfg)
         out["controller_formation_lti_3"] = {
             "env_agent_steps_per_s": _env_rate(
-                lambda: controller_env(ccfg), ccfg.n_copies, 50 if quick else 500
+                lambda: controller_env(ccfg), ccfg.n_copies, 20 if quick else 500
             ),
             "ppo_agent_steps_per_s": c.agent_steps_per_s,
             "ppo_agent_steps": c.agent_steps,
         }
         say("PPO allocator training (bandwidth_3, delayed_drhc)")
         acfg = AllocatorTrainConfig(
-            total_timesteps=500 if quick else 6_000, out=str(Path(tmp) / "a.zip"), **common
+            total_timesteps=100 if quick else 6_000,
+            out=str(Path(tmp) / "a.zip"),
+            max_cycles=10 if quick else None,
+            **common,
+            **small,
         )
         a = train_allocator(acfg)
         out["allocator_bandwidth_3"] = {
             "env_agent_steps_per_s": _env_rate(
-                lambda: allocation_env(acfg), acfg.n_copies, 20 if quick else 200
+                lambda: allocation_env(acfg), acfg.n_copies, 5 if quick else 200
             ),
             "ppo_agent_steps_per_s": a.agent_steps_per_s,
             "ppo_agent_steps": a.agent_steps,

@@ -2,7 +2,10 @@
 
 Delays are integers, d_ij = ⌈K/(s_ij B δ)⌉ (eqs. 7.37–7.40), so a continuous share is a poor
 action: the equal split of bandwidth_3 gives d = 4 on both links only at exactly s = (½, ½),
-and any deviation costs one follower a step (a Gaussian policy never outputs it exactly). The
+and any deviation costs one follower a step (a Gaussian policy never outputs it exactly; a
+softmax-of-Box-action allocator trained for 60 k agent-steps had a cooperation cost of ≈ 20
+against 0.55 for the equal split on bandwidth_3, seeds 100–103, with one ego or with parameter
+sharing alike). The
 action is therefore an index into the menu of delay vectors σ = (σ_1 … σ_F) that satisfy the
 budget Σ_j K/(δ σ_j) ≤ B (eq. 7.37 with τ_ij = δ σ_j, the constraint of Problem 7.1) and that
 no other feasible vector improves for one follower without hurting another. For bandwidth_3

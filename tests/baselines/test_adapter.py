@@ -17,6 +17,7 @@ class Toy(ParallelEnv):
 
     def __init__(self, length=3, uneven=False):
         self.possible_agents = ["a", "b"]
+        self.render_mode = None
         self.length, self.uneven = length, uneven
         box = spaces.Box(-1.0, 1.0, (1,), dtype=np.float32)
         self._obs = spaces.Box(-np.inf, np.inf, (2,), dtype=np.float32)

@@ -2,7 +2,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
-from pettingzoo.test import parallel_api_test
+from pettingzoo.test import api_test, parallel_api_test
+from pettingzoo.utils import parallel_to_aec
 
 import baselines
 from baselines.allocation_env import AllocationParallelEnv, BandwidthAllocationEnv
@@ -11,6 +12,8 @@ from baselines.fleet_wrapper import FlatFleetParallelEnv, unit_to_input
 
 def test_flat_fleet_passes_the_pettingzoo_parallel_api_test():
     parallel_api_test(FlatFleetParallelEnv("formation_lti_3", max_cycles=40, delay=3), 40)
+    # the AEC test also checks that observations lie in their spaces
+    api_test(parallel_to_aec(FlatFleetParallelEnv("formation_lti_3", max_cycles=20)), 20)
 
 
 @pytest.mark.parametrize("encoding", ["relative", "raw"])
@@ -61,6 +64,7 @@ def test_allocation_env_is_registered_with_gymnasium():
 
 def test_allocation_parallel_env_passes_the_pettingzoo_parallel_api_test():
     parallel_api_test(AllocationParallelEnv("bandwidth_3", max_cycles=15), 15)
+    api_test(parallel_to_aec(AllocationParallelEnv("bandwidth_3", max_cycles=10)), 10)
 
 
 def test_allocation_env_is_deterministic_and_its_shares_reach_the_network():

@@ -26,7 +26,10 @@ def _run(script: str, *args: str) -> str:
     return out.stdout
 
 
-@pytest.mark.parametrize("script", ["train_allocator.py", "train_controller.py"])
+@pytest.mark.parametrize(
+    "script",
+    ["train_allocator.py", pytest.param("train_controller.py", marks=pytest.mark.slow)],
+)  # train_controller itself runs in tests/baselines/test_learned.py
 def test_training_script_saves_model_stats_and_metadata(tmp_path: Path, script: str) -> None:
     out = tmp_path / "model.zip"
     text = _run(
