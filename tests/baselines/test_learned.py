@@ -1,4 +1,5 @@
 import pickle
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 import pytest
@@ -134,3 +135,43 @@ def test_missing_or_foreign_model_files_are_named(tmp_path):
     foreign.write_bytes(b"not a zip")
     with pytest.raises(ModelMismatchError, match="not a drhc-env model"):
         make_controller("ppo", spec, model=str(foreign))
+
+
+@runtime_checkable
+class AllocatorStandIn(Protocol):
+    """Local stand-in for drhc_env.allocator.Allocator until that protocol lands here."""
+
+    name: str
+
+    def reset(self, spec, seed=None): ...
+
+    def allocate(self, obs, plan): ...
+
+
+def test_ppo_allocator_follows_the_allocator_protocol_and_its_shares_reach_the_network():
+    seen = []
+
+    class Recording(PPOAllocator):
+        def allocate(self, obs, plan):
+            shares = super().allocate(obs, plan)
+            seen.append((self._spec.index, shares))
+            return shares
+
+    assert isinstance(PPOAllocator(), AllocatorStandIn)
+    env = drhc_env.parallel_env("bandwidth_3", max_cycles=6)
+    obs, _ = env.reset(seed=5)
+    ctrls = drhc_env.runner.make_policies(env, "delayed_drhc", 5)
+    allocs = {}
+    for i, a in enumerate(env.possible_agents):
+        allocs[a] = Recording()
+        allocs[a].reset(env.agent_spec(a), 5 + i)
+    while env.agents:
+        actions = {}
+        for a in env.agents:
+            act = ctrls[a].act(obs[a])
+            act["alloc"] = allocs[a].allocate(obs[a], act["plan"])
+            actions[a] = act
+        obs, *_ = env.step(actions)
+        for i, shares in seen[-3:]:
+            np.testing.assert_array_equal(env.network.shares[i], shares)
+    assert len(seen) == 18 and env.network_stats()["alloc_projected"] == 0
