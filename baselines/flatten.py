@@ -9,9 +9,12 @@ Two encodings of the same :func:`drhc_env.spaces.observation_space` observation:
     The terms of the vehicle's own stage cost (eq. 2.32), expressed relative to its own state:
     the tracking error x^i − x^{c,i}, and for every leader slot l the coupling error
     x^i − x̂^l − r^{il} with x̂^l the leader's delayed plan read at the current time (its sample
-    at index d, the message age: a plan sent at t_{k−d} starts at t_{k−d}), the slot mask and the
-    age in horizons (d / N). Translation invariant and small (n + L (n + 2) numbers); this is
-    what the shipped controller uses, since PPO learns it in minutes where ``raw`` does not.
+    at index d, the message age: a plan sent at t_{k−d} starts at t_{k−d}) and the slot mask.
+    Translation invariant and small (n + L (n + 1) numbers); this is what the shipped
+    controller uses, since PPO learns it in minutes where ``raw`` does not. The age itself is
+    left out: it is used to align the plan, and at a fixed training delay it is a constant that
+    ``VecNormalize`` would blow up at any other delay (measured: with it, a policy trained at
+    d = 10 lost the formation at d = 1, 5 and 20; without it, it flies them nearly alike).
 """
 
 from __future__ import annotations
@@ -40,7 +43,7 @@ def flat_size(obs_space: spaces.Dict, encoding: str) -> int:
     if encoding == "raw":
         return sum(int(np.prod(shape)) for shape in shapes.values())
     n, lmax = shapes["state"][0], shapes["leader_mask"][0]
-    return n + lmax * (n + 2)
+    return n + lmax * (n + 1)
 
 
 def flat_space(obs_space: spaces.Dict, encoding: str) -> spaces.Box:
@@ -55,7 +58,7 @@ def flatten(obs: Mapping[str, np.ndarray], encoding: str, horizon_steps: int) ->
     Args:
         obs: One agent's observation (the env's Dict).
         encoding: ``"relative"`` or ``"raw"`` (see the module docstring).
-        horizon_steps: N, the plan length minus one (ages are divided by it).
+        horizon_steps: N, the plan length minus one (ages index the plan up to N).
     """
     if encoding == "raw":
         return np.concatenate([np.ravel(obs[k]) for k in sorted(obs)]).astype(np.float32)
@@ -64,10 +67,8 @@ def flatten(obs: Mapping[str, np.ndarray], encoding: str, horizon_steps: int) ->
     plans = np.asarray(obs["leader_plans"], dtype=float)
     mask = np.asarray(obs["leader_mask"], dtype=float)
     ages = np.asarray(obs["leader_ages"], dtype=float)
-    index = np.clip(ages.astype(int), 0, plans.shape[1] - 1)
+    index = np.clip(ages.astype(int), 0, min(plans.shape[1] - 1, horizon_steps))
     leader_now = plans[np.arange(len(index)), index]  # x̂^l(t_k) from the plan of t_{k−d}
     coupling = (x - leader_now - obs["leader_offsets"]) * mask[:, None]
-    per_leader = np.concatenate(
-        [coupling, mask[:, None], (ages * mask / max(horizon_steps, 1))[:, None]], axis=1
-    )
+    per_leader = np.concatenate([coupling, mask[:, None]], axis=1)
     return np.concatenate([x - obs["target"], per_leader.ravel()]).astype(np.float32)

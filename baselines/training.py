@@ -30,7 +30,9 @@ class PPOConfig:
         n_steps: Rollout length per sub-env between updates.
         batch_size: Minibatch size.
         n_epochs: Passes over each rollout.
-        learning_rate: Adam step size.
+        learning_rate: Adam step size at the start.
+        lr_final_fraction: The step size decays linearly to this fraction of ``learning_rate``
+            by the end of training (1.0: constant).
         gamma: Discount factor.
         gae_lambda: GAE λ.
         ent_coef: Entropy bonus.
@@ -46,6 +48,7 @@ class PPOConfig:
     batch_size: int = 256
     n_epochs: int = 5
     learning_rate: float = 3e-4
+    lr_final_fraction: float = 1.0
     gamma: float = 0.99
     gae_lambda: float = 0.95
     ent_coef: float = 0.0
@@ -74,6 +77,8 @@ class ControllerTrainConfig(PPOConfig):
     encoding: str = "relative"
     n_copies: int = 4
     max_cycles: int | None = None
+    total_timesteps: int = 1_200_000
+    lr_final_fraction: float = 0.1  # a constant step size collapsed late in a 1.2 M-step run
     out: str = str(MODELS_DIR / "ppo_controller_formation_lti_3.zip")
 
 
@@ -124,15 +129,19 @@ class TrainResult:
 def _ppo(cfg: PPOConfig, venv: Any) -> Any:
     import torch
     from stable_baselines3 import PPO
+    from stable_baselines3.common.utils import LinearSchedule
 
     torch.set_num_threads(1)
+    lr: Any = cfg.learning_rate
+    if cfg.lr_final_fraction != 1.0:
+        lr = LinearSchedule(cfg.learning_rate, cfg.learning_rate * cfg.lr_final_fraction, 1.0)
     return PPO(
         "MlpPolicy",
         venv,
         n_steps=cfg.n_steps,
         batch_size=cfg.batch_size,
         n_epochs=cfg.n_epochs,
-        learning_rate=cfg.learning_rate,
+        learning_rate=lr,
         gamma=cfg.gamma,
         gae_lambda=cfg.gae_lambda,
         ent_coef=cfg.ent_coef,

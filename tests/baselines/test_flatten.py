@@ -26,13 +26,13 @@ def test_relative_features_by_hand():
     obs = _obs()
     f = flatten(obs, "relative", horizon_steps=5)
     x = obs["state"]
-    # tracking error, then per leader: coupling error (plan sample at the age), mask, age / N
+    # tracking error, then per leader: coupling error (plan sample at the age), mask
     expected_first = x - obs["leader_plans"][0, 2] - obs["leader_offsets"][0]
     np.testing.assert_allclose(f[:4], (x - obs["target"]).astype(np.float32))
     np.testing.assert_allclose(f[4:8], expected_first.astype(np.float32), rtol=1e-6)
-    assert f[8] == 1.0 and f[9] == pytest.approx(2 / 5)
-    np.testing.assert_array_equal(f[10:16], 0.0)  # masked slot carries nothing
-    assert f.dtype == np.float32 and f.shape == (16,)
+    assert f[8] == 1.0
+    np.testing.assert_array_equal(f[9:14], 0.0)  # masked slot carries nothing
+    assert f.dtype == np.float32 and f.shape == (14,)
 
 
 def test_relative_age_beyond_the_plan_uses_its_last_sample():
