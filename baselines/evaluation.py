@@ -1,9 +1,7 @@
 """Held-out evaluation of learned and model-based policies on identical seeded episodes.
 
-Controllers run through :func:`drhc_env.rollout`. Allocators run through
-:func:`allocation_rollout`: the DRHC controllers fly the fleet and each vehicle's allocator puts
-``allocate(obs, plan)`` into ``actions[a]["alloc"]`` — the loop of the allocator protocol, kept
-here until ``drhc_env.rollout(..., allocators=...)`` is available on every branch.
+Everything runs through :func:`drhc_env.rollout`; :func:`allocation_rollout` adds the
+``random`` allocator floor and returns the metrics with the episode's ``return``.
 """
 
 from __future__ import annotations
@@ -15,10 +13,8 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-from drhc_env.controller import ALLOCATOR_GROUP, ControllerError, registered
 from drhc_env.env import FleetParallelEnv
-from drhc_env.metrics import episode_metrics
-from drhc_env.runner import make_policies
+from drhc_env.runner import rollout
 from drhc_env.spec import AgentSpec
 
 
@@ -66,27 +62,6 @@ class RandomAllocator:
         return out
 
 
-def make_allocator_for(name: str, spec: AgentSpec, seed: int) -> Any | None:
-    """``random``, ``equal`` or a name registered under ``drhc_env.allocators``.
-
-    ``equal`` is the registered plug-in when there is one, else ``None``: no ``alloc`` in the
-    action, so the network keeps its equal split (eq. 7.40).
-    """
-    eps = registered(ALLOCATOR_GROUP)
-    if name == "random":
-        alloc: Any = RandomAllocator()
-    elif name in eps:
-        alloc = eps[name].load()()
-    elif name == "equal":
-        return None
-    else:
-        raise ControllerError(
-            f"unknown allocator {name!r}; registered allocators: {sorted(eps)}, or 'random'"
-        )
-    alloc.reset(spec, seed)
-    return alloc
-
-
 def allocation_rollout(
     scenario: str,
     controller: Any,
@@ -100,8 +75,9 @@ def allocation_rollout(
     Args:
         scenario: Scenario name or path.
         controller: Registered controller name, or a factory ``agent -> controller``.
-        allocator: A name (see :func:`make_allocator_for`), a factory ``(spec, seed) -> alloc``
-            or ``None`` (no ``alloc`` in the actions: the network's equal split).
+        allocator: A registered allocator name or ``"random"``, a factory
+            ``(spec, seed) -> allocator`` (reset again by the runner with ``seed + i``) or
+            ``None`` (no ``alloc`` in the actions: the network's equal split).
         seed: Episode seed (controllers and allocators of vehicle i get ``seed + i``).
         controller_settings: Settings of a named controller.
         **overrides: Scenario overrides.
@@ -109,32 +85,16 @@ def allocation_rollout(
     ``return`` is the fleet's summed reward (minus the summed stage costs, eq. 2.32).
     """
     env = FleetParallelEnv(scenario, **overrides)
-    obs, _ = env.reset(seed=seed)
-    ctrls = make_policies(env, controller, seed, **(controller_settings or {}))
-    allocs: dict[str, Any] = {}
-    for i, a in enumerate(env.possible_agents):
-        spec = env.agent_spec(a)
-        if allocator is None:
-            allocs[a] = None
-        elif isinstance(allocator, str):
-            allocs[a] = make_allocator_for(allocator, spec, seed + i)
-        else:
-            allocs[a] = allocator(spec, seed + i)
-    total = 0.0
-    while env.agents:
-        actions = {}
-        for a in env.agents:
-            act = dict(ctrls[a].act(obs[a]))
-            alloc = allocs[a]
-            if alloc is not None:
-                act["alloc"] = alloc.allocate(obs[a], act["plan"])
-            actions[a] = act
-        obs, rewards, *_ = env.step(actions)
-        total += float(sum(rewards.values()))
-    assert env.log is not None
-    out = episode_metrics(env.log)
-    out["return"] = total
-    out["alloc_projected"] = env.network_stats()["alloc_projected"]
+    allocs: Any = allocator
+    if allocator == "random":
+        allocs = lambda a: RandomAllocator()  # noqa: E731  (the runner resets it: seed + i)
+    elif callable(allocator):
+        factory = allocator
+        allocs = lambda a: factory(env.agent_spec(a), seed)  # noqa: E731
+    result = rollout(env, controller, seed, allocators=allocs, **(controller_settings or {}))
+    out = dict(result.metrics)
+    out["return"] = out["episode_return"]
+    out["alloc_projected"] = result.network["alloc_projected"]
     return out
 
 

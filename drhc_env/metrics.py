@@ -56,6 +56,8 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
     - ``diverged``: non-finite state or formation error past the scenario's bound.
     - ``message_age_mean``: mean age d in steps of the plans controllers held.
     - ``bandwidth_used_mean``/``_max``: bytes/s per vehicle on bandwidth-limited links.
+    - ``episode_return``: the fleet's summed rewards, −Σ_k Σ_i (‖x^i − x^{c,i}‖²_Q + ‖u^i‖²_R
+      + E^i) δ (the stage costs of eq. 2.32 the env pays out, with the states at t_{k+1}).
     - with a diagnoser (Ch. 3): ``diagnosis_latency_mean``/``_max`` (s),
       ``diagnosis_false_positives``, ``diagnosis_false_negatives``
       (:mod:`drhc_env.diagnosis.scoring`).
@@ -82,5 +84,9 @@ def episode_metrics(log: EpisodeLog) -> dict[str, Any]:
         "message_age_mean": float(log.age_sum[: k + 1].sum() / ages) if ages else 0.0,
         "bandwidth_used_mean": float(bw.mean()) if bw.size else 0.0,
         "bandwidth_used_max": float(bw.max()) if bw.size else 0.0,
+        "episode_return": -float(
+            (log.tracking[:k].sum() + log.effort[:k].sum() + log.formation_error[1 : k + 1].sum())
+            * log.dt
+        ),
         **diagnosis,
     }

@@ -75,6 +75,21 @@ def formation_error_by_hand(env: FleetParallelEnv, x: np.ndarray) -> float:
 # -- rewards --------------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("scenario", ["formation_lti_3", "tube_lti_6", "hovercraft_6"])
+def test_episode_return_is_the_summed_rewards(scenario: str) -> None:
+    env = FleetParallelEnv(scenario, max_cycles=30)
+    env.reset(seed=2)
+    rng = np.random.default_rng(1)
+    total = 0.0
+    while env.agents:
+        _, rewards, *_ = env.step(random_actions(env, rng))
+        total += math.fsum(rewards.values())
+    assert env.log is not None
+    got = drhc_env.episode_metrics(env.log)["episode_return"]
+    assert got == pytest.approx(total, rel=1e-12)
+    assert got < 0
+
+
 @pytest.mark.parametrize("scenario", ["formation_lti_3", "formation_lti_6", "hovercraft_6"])
 def test_reward_is_minus_stage_cost(scenario: str) -> None:
     env = FleetParallelEnv(scenario)
