@@ -319,6 +319,9 @@ def build_parser() -> argparse.ArgumentParser:
     sh.add_argument("--json", action="store_true", help="print one JSON object")
     sh.set_defaults(func=cmd_show)
     _add_run_parser(sub)
+    from drhc_env.cli_tube import add_tube_parser  # the tube issue's command (Ch. 5)
+
+    add_tube_parser(sub)
     pf = sub.add_parser("perf", help="performance benchmark (DESIGN §7)")
     pf.add_argument("--json", action="store_true", help="print one JSON object")
     pf.add_argument("--seconds", type=float, default=1.5, help="wall time per measurement")
