@@ -111,7 +111,7 @@ class DRHCController:
             obs["leader_plans"][slots, -1],
         )
         self.solves += 1
-        sol = problem.solve(theta, x0)
+        sol = self._solve(problem, theta, x0)
         self.constrained_solves += int(sol.constrained)
         forced = st.fail_every > 0 and self.solves % st.fail_every == 0
         if forced or not sol.success or not np.all(np.isfinite(sol.u)):
@@ -126,6 +126,11 @@ class DRHCController:
         return {"solves": self.solves, "constrained_solves": self.constrained_solves}
 
     # -- internals ----------------------------------------------------------------------------
+    def _solve(self, problem: Any, theta: np.ndarray, x0: np.ndarray) -> Solution:
+        """One solve of ``problem`` (a hook: ``tube_drhc`` narrows the input box, eq. 5.31f)."""
+        sol: Solution = problem.solve(theta, x0)
+        return sol
+
     def _free_step(self, y: np.ndarray) -> np.ndarray:
         out: np.ndarray = self._stepper(y, self._zero_u)
         return out

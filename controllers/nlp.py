@@ -458,12 +458,19 @@ class NonlinearProblem(ShootingNLP):
         """θ for this step (see :func:`controllers.cost.stack_theta`)."""
         return stack_theta(x0, xc, refs, offsets, leader_xc, y0)
 
-    def solve(self, theta: np.ndarray, x0: np.ndarray) -> Solution:
+    def solve(
+        self,
+        theta: np.ndarray,
+        x0: np.ndarray,
+        own_box: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> Solution:
         """Solve for θ, warm-started from the previous solution shifted by one step.
 
         Args:
             theta: Parameters from :meth:`theta`.
             x0: Own state (n,), the plan's first sample.
+            own_box: Optional per-step bounds (lower, upper), each (N, m), intersected with U
+                on the own inputs for this solve only (eq. 5.31f); ``None``: as built.
 
         Returns:
             Own inputs (N, m) and the plan (N + 1, n) simulated from ``x0`` with those inputs
@@ -471,6 +478,16 @@ class NonlinearProblem(ShootingNLP):
             solver's verdict (a failure returns NaN inputs, it never raises); ``constrained``
             tells whether an input bound is active.
         """
+        if own_box is not None:
+            saved = self.lbw, self.ubw
+            self.lbw, self.ubw = self.lbw.copy(), self.ubw.copy()
+            iu = self._iu[0]
+            self.lbw[iu] = np.maximum(self.lbw[iu], np.asarray(own_box[0]))
+            self.ubw[iu] = np.minimum(self.ubw[iu], np.asarray(own_box[1]))
+            try:
+                return self.solve(theta, x0)
+            finally:
+                self.lbw, self.ubw = saved
         w = self._solve_w(theta)
         if w is None:
             x = np.full((self.nh + 1, self.n), np.nan)

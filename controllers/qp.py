@@ -271,8 +271,33 @@ class CondensedQP:
         """Whether z satisfies the input boxes and the true speed bound ‖v‖ ≤ v_max."""
         return satisfies_bounds(self, z, theta, tol)
 
-    def solve(self, theta: np.ndarray, x0: np.ndarray) -> Solution:
-        """Solve for θ; the unconstrained optimum is used whenever it is feasible."""
+    def solve(
+        self,
+        theta: np.ndarray,
+        x0: np.ndarray,
+        own_box: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> Solution:
+        """Solve for θ; the unconstrained optimum is used whenever it is feasible.
+
+        Args:
+            theta: Parameters from :meth:`theta`.
+            x0: Own state (n,).
+            own_box: Optional per-step bounds (lower, upper), each (N, m), intersected with U
+                on the own inputs for this solve only (e.g. the input-variation bound of eq.
+                5.31f); ``None`` leaves the problem as built.
+        """
+        if own_box is not None:
+            saved = self.lbz, self.ubz
+            self.lbz, self.ubz = self.lbz.copy(), self.ubz.copy()
+            k = self.nh * self.m
+            self.lbz[:k] = np.maximum(self.lbz[:k], np.asarray(own_box[0]).ravel())
+            self.ubz[:k] = np.minimum(self.ubz[:k], np.asarray(own_box[1]).ravel())
+            self._box_first = True
+            try:
+                return self.solve(theta, x0)
+            finally:
+                self.lbz, self.ubz = saved
+                self._box_first = False
         z = self._k @ theta
         constrained = not self.feasible(z, theta)
         success = True
@@ -283,10 +308,36 @@ class CondensedQP:
         x = np.einsum("hij,j->hi", self._phi, x0) + self._gamma @ z[: nh * m]
         return Solution(u, x, success, constrained)
 
+    _box_first = False
+    _box_view: Any = None
+
     def _solve_constrained(self, theta: np.ndarray) -> tuple[np.ndarray, bool]:
+        if self._box_first and self._speed_bounded:
+            # With a per-solve input box (eq. 5.31f) the box is usually what binds: solve the
+            # box-only relaxation first; if it also meets the speed bound it is the optimum.
+            view = self._box_view
+            if view is None:
+                view = self._box_view = _BoxOnly(self._h, self._g)
+            view.lbz, view.ubz = self.lbz, self.ubz
+            z, ok = solve_constrained(view, theta, "drhc_box_qp")
+            if ok and self.feasible(z, theta, tol=1e-7):
+                return z, True
         return solve_constrained(self, theta, "drhc_qp")
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_solver"] = None  # rebuilt on the first constrained solve after unpickling
+        state.pop("_box_view", None)
         return state
+
+
+class _BoxOnly:
+    """A condensed QP's box-constrained relaxation, in the shape :func:`solve_constrained` reads."""
+
+    _speed_bounded = False
+
+    def __init__(self, h: np.ndarray, g: np.ndarray) -> None:
+        self._h, self._g = h, g
+        self.lbz = self.ubz = np.zeros(0)
+        self._solver: Any = None
+        self._warm: dict[str, np.ndarray] | None = None

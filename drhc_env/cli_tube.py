@@ -70,7 +70,10 @@ def add_tube_parser(sub: Any) -> None:
         "--delay", type=float, metavar="D", help="delay d in steps (default: the scenario's)"
     )
     tb.add_argument(
-        "--mu", type=float, metavar="MU", help="manoeuvrability on every input (default 1%% of U)"
+        "--mu",
+        type=float,
+        metavar="MU",
+        help="manoeuvrability on every input (default 2.5%% of the range of U)",
     )
     tb.add_argument("--json", action="store_true", help="print one JSON object")
     tb.set_defaults(func=cmd_tube)

@@ -25,6 +25,7 @@ U, X, μ, d, δ, the horizon and the solver settings.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -226,63 +227,74 @@ def _solve_table(
     rng = np.random.default_rng(seed)
     pos_free = _position_free(model, xb)
     for s in range(1, steps + 1):
-        solver, lbw, ubw, lbg, ubg = _build(model, dt, s, du_max, xb, pos_free, substeps)
+        solver, lbw, ubw, lbg, ubg = _build(model, dt, s, xb, pos_free, substeps)
         for a, _ in enumerate(pos):
             c = np.zeros(len(pos))
             c[a] = 1.0
             best = 0.0
             for _ in range(starts):
                 w0 = _initial_guess(model, s, du_max, xb, pos_free, rng)
-                sol = solver(x0=w0, p=c, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
+                sol = solver(
+                    x0=w0, p=np.concatenate([c, du_max]), lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg
+                )
                 if solver.stats().get("success", False):
                     best = max(best, -float(sol["f"]))
             alpha[s, a] = best
     return alpha
 
 
+_SOLVERS: dict[str, Any] = {}
+"""Compiled NLPs of (5.23) per (model, X, δ, s): built once per process, reused for every d, μ."""
+
+
 def _build(
     model: VehicleModel,
     dt: float,
     s: int,
-    du_max: np.ndarray,
     xb: np.ndarray,
     pos_free: bool,
     substeps: int,
 ) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """The NLP of (5.23) for horizon t_s = s δ: w = [x(0), u_0 (s·m), u (s·m)], p = axis weight."""
+    """The NLP of (5.23) for t_s = s δ: w = [x(0), u_0 (s·m), u (s·m)], p = [axis weight, d μ]."""
     import casadi as ca
 
     from controllers.nlp import discrete_dynamics
 
-    n, m = model.n, model.m
-    step = discrete_dynamics(model, dt, substeps)
-    w = ca.SX.sym("w", n + 2 * s * m)
-    c = ca.SX.sym("c", len(model.position_index))
-    x = w[:n]
-    y = w[:n]
-    u0 = [w[n + h * m : n + (h + 1) * m] for h in range(s)]
-    u1 = [w[n + (s + h) * m : n + (s + h + 1) * m] for h in range(s)]
+    n, m, npos = model.n, model.m, len(model.position_index)
     bounded = [i for i in range(n) if np.isfinite(xb[i]).any()]
-    g, lbg, ubg = [], [], []
-    for h in range(s):
-        x = step(x, u0[h])
-        y = step(y, u1[h])
-        for z in (x, y):
-            g.append(z[bounded])
-            lbg += xb[bounded, 0].tolist()
-            ubg += xb[bounded, 1].tolist()
-        g.append(u1[h] - u0[h])
-        lbg += (-du_max).tolist()
-        ubg += du_max.tolist()
-    pos = list(model.position_index)
-    obj = -ca.dot(c, y[pos] - x[pos])
-    nlp = {"x": w, "p": c, "f": obj, "g": ca.vertcat(*g)}
-    solver = ca.nlpsol(f"tube_{model.name}_{s}", "ipopt", nlp, IPOPT_TUBE_OPTIONS)
+    lbg_list: list[float] = []
+    ubg_list: list[float] = []
+    for _ in range(s):
+        lbg_list += 2 * xb[bounded, 0].tolist() + [-np.inf] * (2 * m)
+        ubg_list += 2 * xb[bounded, 1].tolist() + [0.0] * (2 * m)
     lbw = np.concatenate([xb[:, 0], np.tile(model.u_min, 2 * s)])
     ubw = np.concatenate([xb[:, 1], np.tile(model.u_max, 2 * s)])
+    pos = list(model.position_index)
     if pos_free:
         lbw[pos] = ubw[pos] = 0.0
-    return solver, lbw, ubw, np.asarray(lbg, dtype=float), np.asarray(ubg, dtype=float)
+    key = json.dumps(
+        [tube_key(model, dt, s, 0, np.zeros(m), xb, 1, 0, substeps), pos_free], sort_keys=True
+    )
+    solver = _SOLVERS.get(key)
+    if solver is None:
+        step = discrete_dynamics(model, dt, substeps)
+        w = ca.SX.sym("w", n + 2 * s * m)
+        p = ca.SX.sym("p", npos + m)
+        c, du_max = p[:npos], p[npos:]
+        x = w[:n]
+        y = w[:n]
+        g = []
+        for h in range(s):
+            u0 = w[n + h * m : n + (h + 1) * m]
+            u1 = w[n + (s + h) * m : n + (s + h + 1) * m]
+            x = step(x, u0)
+            y = step(y, u1)
+            g += [x[bounded], y[bounded], u1 - u0 - du_max, u0 - u1 - du_max]
+        nlp = {"x": w, "p": p, "f": -ca.dot(c, y[pos] - x[pos]), "g": ca.vertcat(*g)}
+        solver = _SOLVERS[key] = ca.nlpsol(
+            f"tube_{model.name}_{s}", "ipopt", nlp, IPOPT_TUBE_OPTIONS
+        )
+    return solver, lbw, ubw, np.asarray(lbg_list), np.asarray(ubg_list)
 
 
 def _initial_guess(

@@ -14,9 +14,10 @@ from controllers.tubes.errors import TubeError, check_delay, check_mu
 from controllers.tubes.lti import beta_delay, lti_tube
 from drhc_env.models import LTIModel, VehicleModel
 
-DEFAULT_MU_FRACTION = 0.01
+DEFAULT_MU_FRACTION = 0.025
 """Default manoeuvrability μ: this fraction of each input's range (the thesis gives none for
-§5.3.5–5.3.6; with it the tube_lti_6 tube at d = 8 is ~2.6 m, a third of the 7 m spacing)."""
+§5.3.5–5.3.6; on tube_lti_6 (U = [−10, 10]², μ = 0.5 m/s²) the tube at d = 8 is 6.4 m and the
+expanded formation keeps every neighbour pair ≥ 6.9 m apart after the fault)."""
 
 
 def default_mu(model: VehicleModel) -> np.ndarray:
@@ -27,8 +28,10 @@ def default_mu(model: VehicleModel) -> np.ndarray:
 
 
 def scenario_delays(config: Any) -> dict[int, int]:
-    """Delay d (steps) on each vehicle's links: the fault delay for faulty vehicles, else the
-    network's fixed delay (1 if none)."""
+    """Delay d (steps) on each vehicle's links.
+
+    The fault delay for faulty vehicles, else the network's fixed delay (1 if none).
+    """
     base = int(config.network.delay or 1)
     out = dict.fromkeys(range(config.n_vehicles), base)
     for f in config.faults:
