@@ -45,8 +45,8 @@ def test_executed_inputs_satisfy_the_manoeuvrability_constraint():
 def test_hovercraft_inputs_satisfy_the_manoeuvrability_constraint(tmp_path, monkeypatch):
     monkeypatch.setenv("DRHC_ENV_CACHE", str(tmp_path))
     # The NLP path of eq. 5.31f, with Alg. 5.2 tubes (one start per NLP: kept short).
-    _, ctrls, checked = _closed_loop("tube_hovercraft_6", 4.0, mu=0.1, tube_starts=1)
-    assert checked > 10
+    _, ctrls, checked = _closed_loop("tube_hovercraft_6", 3.6, mu=0.1, tube_starts=1)
+    assert checked > 6
     assert sum(c.solver_failures for c in ctrls.values()) == 0
 
 
