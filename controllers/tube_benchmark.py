@@ -1,5 +1,6 @@
-"""Online overhead of ``tube_drhc`` over ``delayed_drhc`` (issue target: < 20 %), for ``drhc-bench
-perf`` (entry point ``drhc_env.benchmarks: tubes``).
+"""Online overhead of ``tube_drhc`` over ``delayed_drhc`` (issue target: < 20 %).
+
+Run by ``drhc-bench perf`` (entry point ``drhc_env.benchmarks: tubes``).
 
 Both controllers run the same tube_lti_6 episode (vehicle 2 fails at 5 s, d = 8), interleaved and
 repeated; the figures are medians. The tube radii cost nothing online (Gramian/LMI once per
