@@ -144,8 +144,8 @@ def reachable_set_figure(out: Path, seed: int) -> dict[str, Any]:
             "max_level": float(level.max()),
             "inside": bool(level.max() <= 1 + 1e-9),
         }
-    ax.set(aspect="equal", xlabel="x [m]", ylabel="y [m]",
-           title=f"Reachable positions, M = diag{np.round(tube.diagonal(), 3).tolist()}")  # fmt: skip
+    title = f"Reachable positions, M = diag{np.round(tube.diagonal(), 3).tolist()}"
+    ax.set(aspect="equal", xlabel="x [m]", ylabel="y [m]", title=title)
     ax.legend()
     fig.tight_layout()
     fig.savefig(out / "fig5_14.png", dpi=110)
