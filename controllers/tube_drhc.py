@@ -107,6 +107,7 @@ class TubeDRHC(DRHCController):
         self.radii = TubeRadii(model, spec.dt, spec.horizon_steps, ts.tube_method, **nonlinear)
         self.monitor = TubeMonitor()
         self._own_box: tuple[np.ndarray, np.ndarray] | None = None
+        self._now_tubes: dict[str, np.ndarray] = {}
         self.constrained_steps = 0
         self.enlarged_steps = 0
 
@@ -183,6 +184,10 @@ class TubeDRHC(DRHCController):
         hi[:-1] = np.minimum(hi[:-1], prev.u[1:] + self.mu)
         return lo, hi
 
+    def tube_radii(self) -> dict[str, np.ndarray]:
+        """α^j (p,) now, by leader agent name, of the tubes this step used (for plots)."""
+        return dict(self._now_tubes)
+
     def _solve(self, problem: Any, theta: np.ndarray, x0: np.ndarray) -> Solution:
         if self._own_box is None:
             return super()._solve(problem, theta, x0)
@@ -195,6 +200,12 @@ class TubeDRHC(DRHCController):
         assert spec is not None
         k = round(float(np.asarray(obs["time"])[0]) / spec.dt)
         pos = list(spec.model.position_index)
+        ages = np.asarray(obs["leader_ages"])
+        self._now_tubes = {
+            spec.leaders[s]: tab[min(max(round(float(ages[s])), 1), len(tab) - 1)]
+            for s, tab in tubes.items()
+            if s < len(spec.leaders)
+        }
         for slot in np.flatnonzero(np.asarray(obs["leader_mask"]) > 0.5):
             send = k - round(float(obs["leader_ages"][slot]))
             plan = np.asarray(obs["leader_plans"][slot])[:, pos]

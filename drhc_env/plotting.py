@@ -141,6 +141,7 @@ def _draw_trajectories(
         ax.plot(p[:, i, 0], p[:, i, 1], "-", color=c, linewidth=1.4, label=f"vehicle {i + 1}")
         ax.plot(p[0, i, 0], p[0, i, 1], "o", color=c, markersize=5)
         ax.plot(p[-1, i, 0], p[-1, i, 1], "s", color=c, markersize=5, markeredgecolor="k")
+    _draw_tubes(ax, result, p, colours)
     end = p[-1]
     for a, b in _edge_pairs(env):
         ax.plot(end[[a, b], 0], end[[a, b], 1], "-", color=EDGE_COLOUR, linewidth=0.8, zorder=0)
@@ -161,6 +162,22 @@ def _draw_trajectories(
         Line2D([], [], color=EDGE_COLOUR, linewidth=0.8, label="graph edges (end)"),
     ]
     ax.legend(handles=handles, fontsize=7, loc="best", framealpha=0.8)
+
+
+def _draw_tubes(ax: Axes, result: EpisodeResult, p: np.ndarray, colours: list[Any]) -> None:
+    """Ch. 5 tubes: the box |ξ − ξ_i| < α_i its neighbours predicted, about every 2 s."""
+    tubes = getattr(result, "tubes", None)
+    if tubes is None or not np.any(tubes > 0):
+        return
+    from matplotlib.patches import Rectangle
+
+    every = max(1, len(tubes) // 12)
+    for k in range(0, len(tubes), every):
+        for i in np.flatnonzero(np.any(tubes[k] > 0, axis=1)):
+            (ax_, ay_), (cx, cy) = tubes[k, i], p[k, i]
+            if np.isfinite(cx) and np.isfinite(cy):
+                ax.add_patch(Rectangle((cx - ax_, cy - ay_), 2 * ax_, 2 * ay_, fill=False,
+                                       edgecolor=colours[i], linewidth=0.6, alpha=0.5))  # fmt: skip
 
 
 def _draw_faults(ax: Axes, env: FleetParallelEnv) -> None:

@@ -33,6 +33,9 @@ class EpisodeResult:
         solver_failures: Fallbacks to the shifted plan, summed over vehicles.
         network: Message counters of the network.
         extra: Controller-specific counters (summed over vehicles).
+        tubes: (K, N_v, 2) tube radius α (m, per position axis) its neighbours predicted for
+            each vehicle each step (the largest over the neighbours), from controllers with a
+            ``tube_radii()`` method (thesis Ch. 5); ``None`` when no controller has one.
     """
 
     scenario: str
@@ -47,6 +50,7 @@ class EpisodeResult:
     solver_failures: int
     network: dict[str, int]
     extra: dict[str, float] = field(default_factory=dict)
+    tubes: np.ndarray | None = None
 
     def summary(self) -> dict[str, Any]:
         """The flat record ``drhc-bench run --json`` prints (every DESIGN §4 key)."""
@@ -118,6 +122,9 @@ def rollout(
     total = env.max_steps
     solve = np.full((total, env.n_vehicles), np.nan)
     clock = time.perf_counter
+    index = {a: i for i, a in enumerate(env.possible_agents)}
+    tube_sources = [a for a, c in ctrls.items() if hasattr(c, "tube_radii")]
+    tubes = np.zeros((total, env.n_vehicles, 2)) if tube_sources else None
     k = 0
     while env.agents:
         actions = {}
@@ -125,6 +132,11 @@ def rollout(
             t0 = clock()
             actions[a] = ctrls[a].act(obs[a])
             solve[k, i] = (clock() - t0) * 1e3
+        if tubes is not None:  # Ch. 5: the tube each vehicle's neighbours predict for it
+            for a in tube_sources:
+                for other, alpha in ctrls[a].tube_radii().items():
+                    j = index[other]
+                    tubes[k, j] = np.maximum(tubes[k, j], alpha)
         obs, *_ = env.step(actions)
         k += 1
         if progress is not None:
@@ -153,4 +165,5 @@ def rollout(
         solver_failures=int(sum(getattr(c, "solver_failures", 0) for c in ctrls.values())),
         network=env.network_stats(),
         extra=extra,
+        tubes=None if tubes is None else tubes[:k].copy(),
     )
