@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     p.add_argument("--only", default=",".join(FIGURES), help="comma-separated figures")
     p.add_argument("--duration", type=float, help="episode length in s (default: the scenario's)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--hovercraft-mu", type=float, default=0.05, help="μ of the hovercraft (N)")
+    p.add_argument("--hovercraft-mu", type=float, default=0.2, help="μ of the hovercraft (N)")
     p.add_argument("--out", default=os.environ.get("DRHC_RESULTS", "results"))
     args = p.parse_args(argv)
     out = Path(args.out)
