@@ -309,35 +309,19 @@ class CondensedQP:
         return Solution(u, x, success, constrained)
 
     _box_first = False
-    _box_view: Any = None
 
     def _solve_constrained(self, theta: np.ndarray) -> tuple[np.ndarray, bool]:
         if self._box_first and self._speed_bounded:
             # With a per-solve input box (eq. 5.31f) the box is usually what binds: solve the
             # box-only relaxation first; if it also meets the speed bound it is the optimum.
-            view = self._box_view
-            if view is None:
-                view = self._box_view = _BoxOnly(self._h, self._g)
-            view.lbz, view.ubz = self.lbz, self.ubz
-            z, ok = solve_constrained(view, theta, "drhc_box_qp")
-            if ok and self.feasible(z, theta, tol=1e-7):
-                return z, True
+            from controllers.boxqp import solve_box_qp
+
+            zb = solve_box_qp(self._h, self._g @ theta, self.lbz, self.ubz, self._k @ theta)
+            if zb is not None and self.feasible(zb, theta, tol=1e-7):
+                return zb, True
         return solve_constrained(self, theta, "drhc_qp")
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_solver"] = None  # rebuilt on the first constrained solve after unpickling
-        state.pop("_box_view", None)
         return state
-
-
-class _BoxOnly:
-    """A condensed QP's box-constrained relaxation, in the shape :func:`solve_constrained` reads."""
-
-    _speed_bounded = False
-
-    def __init__(self, h: np.ndarray, g: np.ndarray) -> None:
-        self._h, self._g = h, g
-        self.lbz = self.ubz = np.zeros(0)
-        self._solver: Any = None
-        self._warm: dict[str, np.ndarray] | None = None
