@@ -14,7 +14,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from drhc_env.controller import registered
+from drhc_env import controller as registry
 from drhc_env.scenarios import load_scenario
 
 TUBE_GROUP = "drhc_env.tubes"
@@ -23,7 +23,7 @@ TUBE_GROUP = "drhc_env.tubes"
 
 def cmd_tube(args: argparse.Namespace, console: Console) -> int:
     """Print M (diagonal), β and α of every vehicle of the scenario."""
-    eps = registered(TUBE_GROUP)
+    eps = registry.registered(TUBE_GROUP)  # looked up at call time (tests may replace it)
     if "report" not in eps:
         raise ValueError(
             f"no tube calculator registered under entry point group {TUBE_GROUP!r}"
