@@ -77,7 +77,7 @@ class AvoidanceSettings:
 
     mu0: float | None = None
     reductions: int = 6
-    coupling_weight: float = 20.0
+    coupling_weight: float = 5.0
     margin: float = 1.0
     activation: float = 4.0
     tube_method: Literal["auto", "lmi", "gramian"] = "auto"
