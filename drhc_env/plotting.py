@@ -326,6 +326,8 @@ class _Panel:
         self.vehicles = ax.scatter(zeros[:, 0], zeros[:, 1], s=42, c=self.colours,
                                    edgecolors="k", linewidths=0.6, zorder=4)  # fmt: skip
         self.title = ax.set_title("", fontsize=9)
+        self.tube_boxes = LineCollection([], colors=FAULTY_COLOUR, linewidths=0.8, zorder=3)
+        ax.add_collection(self.tube_boxes)  # Ch. 5 tubes (EpisodeResult.tubes), if any
         self.steps = len(result.states) - 1
 
     def update(self, k: int) -> None:
@@ -338,6 +340,12 @@ class _Panel:
             seg = np.stack([p[self.edges[:, 0]], p[self.edges[:, 1]]], axis=1)
             self.edge_lines.set_segments(list(seg[np.isfinite(seg).all(axis=(1, 2))]))
         self.vehicles.set_offsets(np.nan_to_num(p, nan=np.inf))
+        tubes = getattr(self.result, "tubes", None)
+        if tubes is not None and len(tubes):
+            a = tubes[min(k, len(tubes) - 1)]
+            corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]], dtype=float)
+            boxes = [p[i] + corners * a[i] for i in np.flatnonzero(np.any(a > 0, axis=1))]
+            self.tube_boxes.set_segments([b for b in boxes if np.all(np.isfinite(b))])
         self.targets.set_offsets(np.nan_to_num(self.tp[k], nan=np.inf))
         t = k * self.env.dt
         status = self.env.network.faults.status(t)
