@@ -23,6 +23,7 @@ def solve_box_qp(
     start: np.ndarray,
     max_iter: int = 30,
     tol: float = 1e-8,
+    hinv: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """The minimizer, or ``None`` if the active-set iteration did not reach a KKT point.
 
@@ -34,7 +35,12 @@ def solve_box_qp(
         start: A start point (e.g. the unconstrained minimizer, n,).
         max_iter: Active-set updates before giving up.
         tol: KKT tolerance (scaled by the problem's magnitude).
+        hinv: H⁻¹, if known (then ``start`` must be the unconstrained minimizer −H⁻¹c): each
+            iteration solves only an |A|×|A| system, z = z* + H⁻¹_{:,A} ν with
+            (H⁻¹)_AA ν = b_A − z*_A, ν the bound multipliers.
     """
+    if hinv is not None:
+        return _solve_dual(h, c, lower, upper, start, hinv, max_iter, tol)
     z = np.clip(start, lower, upper)
     mu = np.zeros_like(z)
     prev: tuple[bytes, bytes] | None = None
@@ -64,5 +70,53 @@ def solve_box_qp(
         and np.all(np.abs((h @ z + c)[~(at_l | at_u)]) <= t)
         and np.all(mu[at_l] >= -t)
         and np.all(mu[at_u] <= t)
+    )
+    return z if ok else None
+
+
+def _solve_dual(
+    h: np.ndarray,
+    c: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    z_star: np.ndarray,
+    hinv: np.ndarray,
+    max_iter: int,
+    tol: float,
+) -> np.ndarray | None:
+    """The same active-set iteration through H⁻¹ (small systems in the active set only)."""
+    z = z_star.copy()
+    mu = np.zeros_like(z)
+    prev: tuple[bytes, bytes] | None = None
+    at_l = at_u = np.zeros(len(z), dtype=bool)
+    for _ in range(max_iter):
+        at_l = mu + (lower - z) > 0
+        at_u = (mu + (upper - z) < 0) & ~at_l
+        key = (at_l.tobytes(), at_u.tobytes())
+        act = np.flatnonzero(at_l | at_u)
+        z = z_star.copy()
+        mu = np.zeros_like(z)
+        if len(act):
+            target = np.where(at_l[act], lower[act], upper[act])
+            try:
+                nu = np.linalg.solve(hinv[np.ix_(act, act)], target - z_star[act])
+            except np.linalg.LinAlgError:
+                return None
+            z += hinv[:, act] @ nu
+            z[act] = target
+            mu[act] = nu
+        if key == prev:
+            break
+        prev = key
+    scale = 1.0 + float(np.abs(c).max(initial=0.0)) + float(np.abs(h).max(initial=0.0))
+    t = tol * scale
+    grad = h @ z + c
+    free = ~(at_l | at_u)
+    ok = (
+        np.all(z >= lower - t)
+        and np.all(z <= upper + t)
+        and np.all(np.abs(grad[free]) <= t)
+        and np.all(grad[at_l] >= -t)
+        and np.all(grad[at_u] <= t)
     )
     return z if ok else None

@@ -309,6 +309,7 @@ class CondensedQP:
         return Solution(u, x, success, constrained)
 
     _box_first = False
+    _hinv: np.ndarray | None = None
 
     def _solve_constrained(self, theta: np.ndarray) -> tuple[np.ndarray, bool]:
         if self._box_first and self._speed_bounded:
@@ -316,7 +317,11 @@ class CondensedQP:
             # box-only relaxation first; if it also meets the speed bound it is the optimum.
             from controllers.boxqp import solve_box_qp
 
-            zb = solve_box_qp(self._h, self._g @ theta, self.lbz, self.ubz, self._k @ theta)
+            if self._hinv is None:
+                self._hinv = np.linalg.inv(self._h)
+            zb = solve_box_qp(
+                self._h, self._g @ theta, self.lbz, self.ubz, self._k @ theta, hinv=self._hinv
+            )
             if zb is not None and self.feasible(zb, theta, tol=1e-7):
                 return zb, True
         return solve_constrained(self, theta, "drhc_qp")

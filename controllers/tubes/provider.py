@@ -59,14 +59,17 @@ class TubeRadii:
             raise TubeError(f"tube method {method!r} applies to LTI models only")
 
     def table(self, d: int, mu: np.ndarray) -> np.ndarray:
-        """α at every plan sample s = 0 … N (N + 1, p) for delay d and μ."""
+        """α at every plan sample s = 0 … N (N + 1, p) for delay d and μ (memoized; read-only)."""
+        key = (d, tuple(float(v) for v in np.atleast_1d(mu)))
+        tab = self._tables.get(key)
+        if tab is not None:
+            return tab
         d = check_delay(d)
         mu = check_mu(mu, self.model.m)
         if self.lti is not None:
-            return np.tile(self.lti.delay_radius(d, mu, self.dt), (self.nh + 1, 1))
-        key = (d, tuple(float(v) for v in mu))
-        tab = self._tables.get(key)
-        if tab is None:
+            tab = np.tile(self.lti.delay_radius(d, mu, self.dt), (self.nh + 1, 1))
+            self._tables[key] = tab
+        else:
             from controllers.tubes.nonlinear import nonlinear_tube
 
             res = nonlinear_tube(self.model, self.dt, self.nh, d, mu, **self._nl_kwargs)

@@ -38,3 +38,22 @@ def test_returns_none_rather_than_a_wrong_answer() -> None:
     lo, hi = -rng.uniform(0.1, 1.0, 30), rng.uniform(0.1, 1.0, 30)
     assert solve_box_qp(h, c, lo, hi, np.linalg.solve(h, -c)) is None
     assert solve_box_qp(h, c, lo, hi, np.zeros(30), max_iter=1) is None
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dual_form_with_the_inverse_agrees(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    n = 30
+    a = rng.normal(size=(60, n))
+    h = a.T @ a + 30.0 * np.eye(n)
+    c = rng.normal(size=n) * 20
+    lo, hi = -rng.uniform(0.1, 1.0, n), rng.uniform(0.1, 1.0, n)
+    z_star = np.linalg.solve(h, -c)
+    primal = solve_box_qp(h, c, lo, hi, z_star, max_iter=100)
+    dual = solve_box_qp(h, c, lo, hi, z_star, max_iter=100, hinv=np.linalg.inv(h))
+    solver = ca.conic("ref", "daqp", {"h": ca.DM(h).sparsity()}, {"error_on_fail": False})
+    ref = np.asarray(solver(h=h, g=c, lbx=lo, ubx=hi)["x"]).ravel()
+    for z in (primal, dual):
+        if z is not None:
+            np.testing.assert_allclose(z, ref, atol=1e-6)
+    assert (primal is None) == (dual is None)
