@@ -22,7 +22,15 @@ i, every step, from its observation only:
    ``margin`` (eq. 5.35, r^{ij} = α^i + α^j, widened by the collision radius and a margin and
    taken along the predicted relative position at the closest approach — the direction is open
    in the thesis) and the position weight ``coupling_weight`` (the crossing scenarios have S = 0:
-   no formation).
+   no formation);
+5. (beyond the thesis, ``separation=True``, LTI models) imposes (5.33) on the new plan itself:
+   soft separating half-planes n′(ξ^i_h − ξ̂^j_h) ≥ support of j's tube + collision radius +
+   margin at every horizon sample and at constant-velocity look-ahead times past the horizon
+   (:mod:`controllers.tubes.separation`); the normals are turned by ``yield_angle_deg`` (all
+   vehicles the same way, so head-on pairs swerve rather than stand off); if the rows cannot be
+   met inside the manoeuvrability box, one emergency solve without it is tried
+   (``emergency_steps``). The thesis's cost-only coupling (``separation=False``) collided on
+   every crossing_6 seed tried; with the rows no seed tried collided (see the README).
 
 μ₀: the thesis's μ₀ = 401 (§5.4.3.2), read literally as a per-component bound, gives tubes of
 kilometres for d = 3 (every step would be a deadlock), so the default is
