@@ -271,8 +271,33 @@ class CondensedQP:
         """Whether z satisfies the input boxes and the true speed bound ‖v‖ ≤ v_max."""
         return satisfies_bounds(self, z, theta, tol)
 
-    def solve(self, theta: np.ndarray, x0: np.ndarray) -> Solution:
-        """Solve for θ; the unconstrained optimum is used whenever it is feasible."""
+    def solve(
+        self,
+        theta: np.ndarray,
+        x0: np.ndarray,
+        own_box: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> Solution:
+        """Solve for θ; the unconstrained optimum is used whenever it is feasible.
+
+        Args:
+            theta: Parameters from :meth:`theta`.
+            x0: Own state (n,).
+            own_box: Optional per-step bounds (lower, upper), each (N, m), intersected with U
+                on the own inputs for this solve only (e.g. the input-variation bound of eq.
+                5.31f); ``None`` leaves the problem as built.
+        """
+        if own_box is not None:
+            saved = self.lbz, self.ubz
+            self.lbz, self.ubz = self.lbz.copy(), self.ubz.copy()
+            k = self.nh * self.m
+            self.lbz[:k] = np.maximum(self.lbz[:k], np.asarray(own_box[0]).ravel())
+            self.ubz[:k] = np.minimum(self.ubz[:k], np.asarray(own_box[1]).ravel())
+            self._box_first = True
+            try:
+                return self.solve(theta, x0)
+            finally:
+                self.lbz, self.ubz = saved
+                self._box_first = False
         z = self._k @ theta
         constrained = not self.feasible(z, theta)
         success = True
@@ -283,7 +308,22 @@ class CondensedQP:
         x = np.einsum("hij,j->hi", self._phi, x0) + self._gamma @ z[: nh * m]
         return Solution(u, x, success, constrained)
 
+    _box_first = False
+    _hinv: np.ndarray | None = None
+
     def _solve_constrained(self, theta: np.ndarray) -> tuple[np.ndarray, bool]:
+        if self._box_first and self._speed_bounded:
+            # With a per-solve input box (eq. 5.31f) the box is usually what binds: solve the
+            # box-only relaxation first; if it also meets the speed bound it is the optimum.
+            from controllers.boxqp import solve_box_qp
+
+            if self._hinv is None:
+                self._hinv = np.linalg.inv(self._h)
+            zb = solve_box_qp(
+                self._h, self._g @ theta, self.lbz, self.ubz, self._k @ theta, hinv=self._hinv
+            )
+            if zb is not None and self.feasible(zb, theta, tol=1e-7):
+                return zb, True
         return solve_constrained(self, theta, "drhc_qp")
 
     def __getstate__(self) -> dict[str, Any]:

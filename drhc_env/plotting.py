@@ -141,6 +141,7 @@ def _draw_trajectories(
         ax.plot(p[:, i, 0], p[:, i, 1], "-", color=c, linewidth=1.4, label=f"vehicle {i + 1}")
         ax.plot(p[0, i, 0], p[0, i, 1], "o", color=c, markersize=5)
         ax.plot(p[-1, i, 0], p[-1, i, 1], "s", color=c, markersize=5, markeredgecolor="k")
+    _draw_tubes(ax, result, p, colours)
     end = p[-1]
     for a, b in _edge_pairs(env):
         ax.plot(end[[a, b], 0], end[[a, b], 1], "-", color=EDGE_COLOUR, linewidth=0.8, zorder=0)
@@ -161,6 +162,22 @@ def _draw_trajectories(
         Line2D([], [], color=EDGE_COLOUR, linewidth=0.8, label="graph edges (end)"),
     ]
     ax.legend(handles=handles, fontsize=7, loc="best", framealpha=0.8)
+
+
+def _draw_tubes(ax: Axes, result: EpisodeResult, p: np.ndarray, colours: list[Any]) -> None:
+    """Ch. 5 tubes: the box |ξ − ξ_i| < α_i its neighbours predicted, about every 2 s."""
+    tubes = getattr(result, "tubes", None)
+    if tubes is None or not np.any(tubes > 0):
+        return
+    from matplotlib.patches import Rectangle
+
+    every = max(1, len(tubes) // 12)
+    for k in range(0, len(tubes), every):
+        for i in np.flatnonzero(np.any(tubes[k] > 0, axis=1)):
+            (ax_, ay_), (cx, cy) = tubes[k, i], p[k, i]
+            if np.isfinite(cx) and np.isfinite(cy):
+                ax.add_patch(Rectangle((cx - ax_, cy - ay_), 2 * ax_, 2 * ay_, fill=False,
+                                       edgecolor=colours[i], linewidth=0.6, alpha=0.5))  # fmt: skip
 
 
 def _draw_faults(ax: Axes, env: FleetParallelEnv) -> None:
@@ -309,6 +326,8 @@ class _Panel:
         self.vehicles = ax.scatter(zeros[:, 0], zeros[:, 1], s=42, c=self.colours,
                                    edgecolors="k", linewidths=0.6, zorder=4)  # fmt: skip
         self.title = ax.set_title("", fontsize=9)
+        self.tube_boxes = LineCollection([], colors=FAULTY_COLOUR, linewidths=0.8, zorder=3)
+        ax.add_collection(self.tube_boxes)  # Ch. 5 tubes (EpisodeResult.tubes), if any
         self.steps = len(result.states) - 1
 
     def update(self, k: int) -> None:
@@ -321,6 +340,12 @@ class _Panel:
             seg = np.stack([p[self.edges[:, 0]], p[self.edges[:, 1]]], axis=1)
             self.edge_lines.set_segments(list(seg[np.isfinite(seg).all(axis=(1, 2))]))
         self.vehicles.set_offsets(np.nan_to_num(p, nan=np.inf))
+        tubes = getattr(self.result, "tubes", None)
+        if tubes is not None and len(tubes):
+            a = tubes[min(k, len(tubes) - 1)]
+            corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]], dtype=float)
+            boxes = [p[i] + corners * a[i] for i in np.flatnonzero(np.any(a > 0, axis=1))]
+            self.tube_boxes.set_segments([b for b in boxes if np.all(np.isfinite(b))])
         self.targets.set_offsets(np.nan_to_num(self.tp[k], nan=np.inf))
         t = k * self.env.dt
         status = self.env.network.faults.status(t)

@@ -39,6 +39,9 @@ class EpisodeResult:
         link_delays: (K, n_links) delay in steps each step's message travelled with, per link
             in ``env.graph.arc_array()`` order (follower, leader).
         alloc_ms: (K, N_v) wall-clock time of each ``allocate`` call in ms (empty without one).
+        tubes: (K, N_v, 2) tube radius α (m, per position axis) its neighbours predicted for
+            each vehicle each step (the largest over the neighbours), from controllers with a
+            ``tube_radii()`` method (thesis Ch. 5); ``None`` when no controller has one.
     """
 
     scenario: str
@@ -56,6 +59,7 @@ class EpisodeResult:
     allocator: str | None = None
     link_delays: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     alloc_ms: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
+    tubes: np.ndarray | None = None
 
     def summary(self) -> dict[str, Any]:
         """The flat record ``drhc-bench run --json`` prints (every DESIGN §4 key)."""
@@ -172,6 +176,9 @@ def rollout(
     alloc_ms = np.full((total, env.n_vehicles), np.nan) if allocs else np.zeros((0, 0))
     delays = np.zeros((total, env.network.n_links), dtype=np.int64)
     clock = time.perf_counter
+    index = {a: i for i, a in enumerate(env.possible_agents)}
+    tube_sources = [a for a, c in ctrls.items() if hasattr(c, "tube_radii")]
+    tubes = np.zeros((total, env.n_vehicles, 2)) if tube_sources else None
     k = 0
     while env.agents:
         actions = {}
@@ -184,6 +191,11 @@ def rollout(
                 shares = allocs[a].allocate(obs[a], actions[a]["plan"])
                 actions[a] = {**actions[a], "alloc": shares}
                 alloc_ms[k, i] = (clock() - t0) * 1e3
+        if tubes is not None:  # Ch. 5: the tube each vehicle's neighbours predict for it
+            for a in tube_sources:
+                for other, alpha in ctrls[a].tube_radii().items():
+                    j = index[other]
+                    tubes[k, j] = np.maximum(tubes[k, j], alpha)
         obs, *_ = env.step(actions)
         delays[k] = env.network.delay
         k += 1
@@ -220,4 +232,5 @@ def rollout(
         allocator=(alloc_names.pop() if len(alloc_names) == 1 else "mixed") if allocs else None,
         link_delays=delays[:k],
         alloc_ms=alloc_ms[:k],
+        tubes=None if tubes is None else tubes[:k].copy(),
     )
