@@ -143,12 +143,13 @@ def shares_for_delays(
     """Shares s_j = B_ij / B with B_ij = K_j / (δ σ_j) (Alg. 7.1 step 3.d, eq. 7.39).
 
     The network then delivers with ⌈K_j / (s_j B δ)⌉ = σ_j steps. Rows that exceed 1 by rounding
-    are scaled back onto the budget.
+    are scaled back just inside the budget (1 − 1e-12: a plain s / Σs can still sum to 1 + 1 ulp;
+    the network's ⌈·⌉ tolerates 1e-9, so the delays stay σ_j).
     """
     s = np.asarray(packet_bytes, dtype=float) / (dt * np.asarray(delays, dtype=float)) / bandwidth
     total = float(s.sum())
     if total > 1.0:
-        s = s / total
+        s = s * ((1.0 - 1e-12) / total)
     out: np.ndarray = s
     return out
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from controllers.allocators.problem71 import (
@@ -95,6 +95,7 @@ def test_bad_input_names_the_problem():
     assert solve_problem71(np.zeros((0, 3)), range(1, 4), np.zeros(0), 1.0, 1.0).delays == ()
 
 
+@example(delays=[1, 1, 22, 1, 3], dt=0.05, k_bytes=10.0)  # once summed to 1 + 1 ulp
 @settings(deadline=None, max_examples=60)
 @given(
     delays=st.lists(st.integers(1, 30), min_size=1, max_size=5),
