@@ -131,6 +131,7 @@ class CollisionAvoidance(TubeDRHC):
         self.radii = TubeRadii(model, spec.dt, spec.horizon_steps, st.tube_method, **nonlinear)
         self.monitor = TubeMonitor()
         self._own_box = None
+        self._prepare_box(spec)
         self._now_tubes = {}
         self.constrained_steps = self.enlarged_steps = 0
         self.deadlocks = 0

@@ -112,16 +112,15 @@ class TubeDRHC(DRHCController):
         self._now_tubes: dict[str, np.ndarray] = {}
         self.constrained_steps = 0
         self.enlarged_steps = 0
+        self._prepare_box(spec)
 
     # -- Alg. 5.3 -----------------------------------------------------------------------------
     def involved(self, obs: Mapping[str, np.ndarray]) -> bool:
         """Whether this vehicle is involved in a fault (own/leader fault, or slow followers)."""
-        spec = self._spec
-        assert spec is not None
-        faults = bool(np.any(self.fault_view(obs) > 0.5))
-        nf = len(spec.followers)
-        slow = nf > 0 and bool(np.any(np.asarray(obs["follower_delays"])[:nf] > 1.5))
-        return faults or slow
+        if self.fault_view(obs).max() > 0.5:
+            return True
+        nf = self._n_followers
+        return nf > 0 and float(np.asarray(obs["follower_delays"])[:nf].max()) > 1.5
 
     def fault_view(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Faulty-or-not of [own device, leader slots] that Alg. 5.3 acts on.
@@ -183,17 +182,21 @@ class TubeDRHC(DRHCController):
             obs = {**obs, "leader_offsets": self.enlarged_offsets(obs, tubes)}
         return super().act(obs)
 
+    def _prepare_box(self, spec: AgentSpec) -> None:
+        """U over the horizon (N, m), the start of every box of eq. 5.31f, and N_f."""
+        self._u_lo = np.tile(spec.model.u_min, (spec.horizon_steps, 1))
+        self._u_hi = np.tile(spec.model.u_max, (spec.horizon_steps, 1))
+        self._n_followers = len(spec.followers)
+
     def manoeuvrability_box(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Bounds (N, m) of eq. 5.31f around the previous plan's inputs (None before one)."""
         prev = self._prev
         spec = self._spec
         if prev is None or spec is None or not np.all(np.isfinite(prev.u)):
             return None
-        model = spec.model
-        lo = np.tile(model.u_min, (spec.horizon_steps, 1))
-        hi = np.tile(model.u_max, (spec.horizon_steps, 1))
-        lo[:-1] = np.maximum(lo[:-1], prev.u[1:] - self.mu)
-        hi[:-1] = np.minimum(hi[:-1], prev.u[1:] + self.mu)
+        lo, hi = self._u_lo.copy(), self._u_hi.copy()
+        np.maximum(lo[:-1], prev.u[1:] - self.mu, out=lo[:-1])
+        np.minimum(hi[:-1], prev.u[1:] + self.mu, out=hi[:-1])
         return lo, hi
 
     def tube_radii(self) -> dict[str, np.ndarray]:
@@ -218,7 +221,12 @@ class TubeDRHC(DRHCController):
             for s, tab in tubes.items()
             if s < len(spec.leaders)
         }
+        # Only slots with a tube now or a prediction pending need the monitor (it has nothing
+        # to check or store for the others).
+        pending = self.monitor.pending_slots()
         for slot in np.flatnonzero(np.asarray(obs["leader_mask"]) > 0.5):
+            if int(slot) not in tubes and int(slot) not in pending:
+                continue
             send = k - round(float(obs["leader_ages"][slot]))
             plan = np.asarray(obs["leader_plans"][slot])[:, pos]
             self.monitor.update(int(slot), send, plan, tubes.get(int(slot)))

@@ -146,17 +146,26 @@ def cmd_show(args: argparse.Namespace, console: Console) -> int:
 
 def cmd_perf(args: argparse.Namespace, console: Console) -> int:
     """``drhc-bench perf``: env throughput against MPE2, then the plug-ins' solver benchmarks."""
+    plugins = registered(BENCHMARK_GROUP)
+    wanted = [w.strip() for w in args.only.split(",") if w.strip()]
+    unknown = sorted(set(wanted) - {"all", "env", "plugins", *plugins})
+    if unknown or not wanted:
+        raise ValueError(
+            f"--only {args.only!r}: unknown part(s) {unknown}; use all, env, plugins or plug-in"
+            f" benchmarks among: {', '.join(sorted(plugins))} (comma-separated)"
+        )
+    every = "all" in wanted
+    run_plugins = sorted(p for p in plugins if every or "plugins" in wanted or p in wanted)
     status = None if args.json else console.status("measuring…")
     if status:
         status.start()
     say = None if status is None else (lambda s: status.update(f"measuring {s}"))
     out: dict[str, Any] = {"machine": {"python": platform.python_version(), "cpus": os.cpu_count()}}
     try:
-        if args.only in ("all", "env"):
+        if every or "env" in wanted:
             out["env_throughput"] = _throughput(args, say)
-        if args.only in ("all", "solvers"):
-            for name, ep in sorted(registered(BENCHMARK_GROUP).items()):
-                out[name] = ep.load()(quick=args.quick, progress=say)
+        for name in run_plugins:
+            out[name] = plugins[name].load()(quick=args.quick, progress=say)
     finally:
         if status:
             status.stop()
@@ -342,7 +351,11 @@ def build_parser() -> argparse.ArgumentParser:
     pf.add_argument("--repeats", type=int, default=3, help="measurements per env (median)")
     pf.add_argument("--sizes", default="6,12,24,48", help="lattice fleet sizes to measure")
     pf.add_argument(
-        "--only", choices=["all", "env", "solvers"], default="all", help="which part to run"
+        "--only",
+        default="all",
+        metavar="PARTS",
+        help="comma-separated parts: all (default), env (throughput against MPE2), plugins (every"
+        " plug-in benchmark) or plug-in names (solvers, tubes, allocation, diagnosis, training, …)",
     )
     pf.add_argument("--quick", action="store_true", help="short solver episodes (smoke test)")
     pf.set_defaults(func=cmd_perf)

@@ -8,6 +8,7 @@ radius α at that sample) and counts a violation when any position axis is outsi
 
 from __future__ import annotations
 
+from collections.abc import KeysView
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,6 +65,10 @@ class TubeMonitor:
                 self._pred.pop(slot, None)
             else:
                 self._pred[slot] = _Prediction(send_step, positions.copy(), alpha.copy())
+
+    def pending_slots(self) -> KeysView[int]:
+        """Slots with a stored prediction (on other slots, ``update`` without a tube is a no-op)."""
+        return self._pred.keys()
 
     def counters(self) -> dict[str, float]:
         """``tube_checks``, ``tube_violations``."""

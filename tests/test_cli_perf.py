@@ -1,0 +1,35 @@
+"""``drhc-bench perf``: part selection, JSON shape and errors (speed targets live in the output)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from drhc_env.cli import main
+
+FAST = ["--seconds", "0.05", "--repeats", "1", "--sizes", "6", "--json"]
+
+
+def test_perf_env_json(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["perf", "--only", "env", *FAST]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"machine", "env_throughput"}
+    thr = out["env_throughput"]
+    assert thr["env_agent_steps_per_s"]["crossing_6"] > 0
+    assert thr["target_ratio"] == 10.0
+    if thr["mpe2_simple_spread_6_agent_steps_per_s"] is not None:
+        ratio = thr["ratio_vs_mpe2"]["crossing_6"]
+        assert thr["target_met"] == (ratio >= 10.0)
+
+
+def test_perf_runs_only_the_named_plugin(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["perf", "--only", "diagnosis", "--quick", *FAST]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(out) == {"machine", "diagnosis"}
+
+
+def test_perf_rejects_unknown_parts(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["perf", "--only", "env,nope", *FAST]) == 2
+    err = capsys.readouterr().err
+    assert "unknown part(s) ['nope']" in err and "solvers" in err
