@@ -19,10 +19,14 @@ from rich.table import Table
 from rich.text import Text
 
 import drhc_env
+from drhc_env.cli_args import (
+    add_controllers_option,
+    add_scenario_overrides,
+    add_settings_option,
+)
 from drhc_env.cli_run import cmd_run, jsonable, scenario_overrides
 from drhc_env.cli_sweep import add_sweep_parser
 from drhc_env.controller import BENCHMARK_GROUP, registered
-from drhc_env.diagnosis.config import DIAGNOSIS_MODES
 from drhc_env.scenarios import ScenarioError, list_scenarios, load_scenario
 
 PLUGIN_GROUPS = {"controllers": "drhc_env.controllers", "allocators": "drhc_env.allocators"}
@@ -251,32 +255,6 @@ def _print_section(name: str, section: Any, console: Console) -> None:
     console.print(t)
 
 
-def _add_scenario_overrides(p: argparse.ArgumentParser, with_delay: bool = True) -> None:
-    """``--delay`` (unless ``with_delay`` is false), ``--fault`` and ``--duration`` (DESIGN §4)."""
-    if with_delay:
-        p.add_argument(
-            "--delay",
-            type=int,
-            metavar="D",
-            help="every inter-vehicle link delivers with delay D steps for the whole episode"
-            " (D=1: delay-free); links of a faulty device follow the fault's delay",
-        )
-    p.add_argument(
-        "--fault",
-        action="append",
-        metavar="V@T[:D]",
-        help="vehicle V's high-performance device fails at T s; its links then run with delay"
-        " D steps (default: from the bandwidth model). Repeatable. Given at least once, these"
-        " faults REPLACE the scenario's own faults",
-    )
-    p.add_argument("--duration", type=float, metavar="SEC", help="episode length in s")
-    p.add_argument(
-        "--diagnosis",
-        choices=DIAGNOSIS_MODES,
-        help="fault diagnoser of thesis Ch. 3 (overrides the scenario's [diagnosis] mode)",
-    )
-
-
 def _add_run_parser(sub: Any) -> None:
     """The ``run`` subcommand."""
     rn = sub.add_parser(
@@ -287,30 +265,13 @@ def _add_run_parser(sub: Any) -> None:
         " side by side.",
     )
     rn.add_argument("scenario", help="shipped scenario name or path to a .toml file")
-    rn.add_argument(
-        "-c",
-        "--controller",
-        action="append",
-        required=True,
-        dest="controllers",
-        metavar="CONTROLLER",
-        help="registered controller (see 'drhc-bench list'); repeat to compare controllers",
-    )
-    _add_scenario_overrides(rn)
+    add_controllers_option(rn)
+    add_scenario_overrides(rn)
     rn.add_argument(
         "--allocator", metavar="A", help="registered bandwidth allocator (see 'drhc-bench list')"
     )
     rn.add_argument("--seed", type=int, default=0, metavar="S", help="episode seed (default 0)")
-    rn.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        dest="settings",
-        metavar="KEY=VALUE",
-        help="controller setting, e.g. --set solver=ipopt (VALUE is parsed as JSON if it can"
-        " be, else taken as text); CONTROLLER.KEY=VALUE sets it for one controller only."
-        " Repeatable",
-    )
+    add_settings_option(rn)
     rn.add_argument(
         "--json",
         action="store_true",
@@ -337,11 +298,11 @@ def build_parser() -> argparse.ArgumentParser:
     ls.set_defaults(func=cmd_list)
     sh = sub.add_parser("show", help="print a validated scenario")
     sh.add_argument("scenario", help="shipped scenario name or path to a .toml file")
-    _add_scenario_overrides(sh)
+    add_scenario_overrides(sh)
     sh.add_argument("--json", action="store_true", help="print one JSON object")
     sh.set_defaults(func=cmd_show)
     _add_run_parser(sub)
-    add_sweep_parser(sub, _add_scenario_overrides)
+    add_sweep_parser(sub)
     from drhc_env.cli_tube import add_tube_parser  # the tube issue's command (Ch. 5)
 
     add_tube_parser(sub)

@@ -15,13 +15,14 @@ import argparse
 import csv
 import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 from rich.console import Console
 from rich.table import Table
 
+from drhc_env.cli_args import add_controllers_option, add_scenario_overrides, add_settings_option
 from drhc_env.cli_run import (
     _check_output,
     check_controllers,
@@ -62,8 +63,8 @@ def parse_int_list(text: str, option: str) -> list[int]:
     return out
 
 
-def add_sweep_parser(sub: Any, add_overrides: Callable[..., None]) -> None:
-    """Register ``sweep``; ``add_overrides`` adds the shared ``--fault``/``--duration`` options."""
+def add_sweep_parser(sub: Any) -> None:
+    """Register the ``sweep`` subcommand on the ``drhc-bench`` subparsers ``sub``."""
     sw = sub.add_parser(
         "sweep",
         help="controllers against the message delay (mean ± 95 % CI over seeds)",
@@ -71,15 +72,7 @@ def add_sweep_parser(sub: Any, add_overrides: Callable[..., None]) -> None:
         " tabulate a metric against the delay: the degradation curve of each controller.",
     )
     sw.add_argument("scenario", help="shipped scenario name or path to a .toml file")
-    sw.add_argument(
-        "-c",
-        "--controller",
-        action="append",
-        required=True,
-        dest="controllers",
-        metavar="CONTROLLER",
-        help="registered controller; repeat to compare",
-    )
+    add_controllers_option(sw)
     sw.add_argument(
         "--delays",
         required=True,
@@ -93,15 +86,8 @@ def add_sweep_parser(sub: Any, add_overrides: Callable[..., None]) -> None:
         choices=SWEEP_METRICS,
         help="metric to tabulate (default formation_error_mean); every row keeps all of them",
     )
-    add_overrides(sw, with_delay=False)
-    sw.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        dest="settings",
-        metavar="KEY=VALUE",
-        help="controller setting (CONTROLLER.KEY=VALUE for one controller only); repeatable",
-    )
+    add_scenario_overrides(sw, with_delay=False)
+    add_settings_option(sw)
     sw.add_argument("--jobs", type=int, default=1, metavar="N", help="worker processes")
     sw.add_argument("--json", action="store_true", help="print one JSON object")
     sw.add_argument("--csv", metavar="FILE.csv", help="write one row per episode")

@@ -85,6 +85,33 @@ class EpisodeResult:
         return out
 
 
+def _per_agent(
+    env: FleetParallelEnv,
+    given: Any,
+    seed: int,
+    build_named: Callable[[str, int], Any],
+    kind: str,
+) -> dict[str, Any]:
+    """One object per agent from a registered name, a factory ``agent -> obj`` or a mapping.
+
+    Named ones come from ``build_named(agent, i)`` (built and reset there); the others are reset
+    here with ``(spec, seed + i)``.
+    """
+    agents = env.possible_agents
+    if isinstance(given, str):
+        return {a: build_named(a, i) for i, a in enumerate(agents)}
+    if callable(given) and not isinstance(given, Mapping):
+        out = {a: given(a) for a in agents}
+    else:
+        out = dict(given)
+        missing = [a for a in agents if a not in out]
+        if missing:
+            raise ValueError(f"{kind} missing for agent(s) {missing}")
+    for i, a in enumerate(agents):
+        out[a].reset(env.agent_spec(a), seed + i)
+    return out
+
+
 def make_policies(
     env: FleetParallelEnv, policies: Policies, seed: int, **settings: Any
 ) -> dict[str, Any]:
@@ -92,22 +119,12 @@ def make_policies(
 
     ``policies`` is a registered name, a factory ``agent -> controller`` or a mapping.
     """
-    if isinstance(policies, str):
-        name = policies
-        return {
-            a: make_controller(name, env.agent_spec(a), seed + i, **settings)
-            for i, a in enumerate(env.possible_agents)
-        }
-    if callable(policies) and not isinstance(policies, Mapping):
-        out = {a: policies(a) for a in env.possible_agents}
-    else:
-        out = dict(policies)
-        missing = [a for a in env.possible_agents if a not in out]
-        if missing:
-            raise ValueError(f"policies missing for agent(s) {missing}")
-    for i, a in enumerate(env.possible_agents):
-        out[a].reset(env.agent_spec(a), seed + i)
-    return out
+
+    def named(a: str, i: int) -> Any:
+        assert isinstance(policies, str)
+        return make_controller(policies, env.agent_spec(a), seed + i, **settings)
+
+    return _per_agent(env, policies, seed, named, "policies")
 
 
 def make_allocators(env: FleetParallelEnv, allocators: Allocators, seed: int) -> dict[str, Any]:
@@ -122,22 +139,13 @@ def make_allocators(env: FleetParallelEnv, allocators: Allocators, seed: int) ->
             f"allocators need action_mode='plan' (they split the bandwidth the plans travel"
             f" with); this env has action_mode={env.action_mode!r}"
         )
-    if isinstance(allocators, str):
-        name, cls = allocators, load_allocator(allocators)  # one registry scan for the fleet
-        return {
-            a: build_allocator(cls, name, env.agent_spec(a), seed + i)
-            for i, a in enumerate(env.possible_agents)
-        }
-    if callable(allocators) and not isinstance(allocators, Mapping):
-        out = {a: allocators(a) for a in env.possible_agents}
-    else:
-        out = dict(allocators)
-        missing = [a for a in env.possible_agents if a not in out]
-        if missing:
-            raise ValueError(f"allocators missing for agent(s) {missing}")
-    for i, a in enumerate(env.possible_agents):
-        out[a].reset(env.agent_spec(a), seed + i)
-    return out
+    cls = load_allocator(allocators) if isinstance(allocators, str) else None  # one registry scan
+
+    def named(a: str, i: int) -> Any:
+        assert isinstance(allocators, str)
+        return build_allocator(cls, allocators, env.agent_spec(a), seed + i)
+
+    return _per_agent(env, allocators, seed, named, "allocators")
 
 
 def rollout(

@@ -6,11 +6,11 @@ import pickle
 
 import numpy as np
 import pytest
-from diagnosis_fleets import CASES, N, fleet, trace
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import drhc_env
+from tests.diagnosis.diagnosis_fleets import CASES, N, fleet, trace
 
 
 def test_keys_only_with_a_diagnoser_and_inside_the_space():

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from diagnosis_fleets import CASES, END, K0, K1, START, fleet, trace
 
 import drhc_env
 from drhc_env.diagnosis import DiagnosisGraphError, make_diagnoser
 from drhc_env.graph import InteractionGraph
+from tests.diagnosis.diagnosis_fleets import CASES, END, K0, K1, START, fleet, trace
 
 V = 2  # 0-based: vehicle 3 fails
 

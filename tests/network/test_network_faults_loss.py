@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from newest_plan_model import NONE, assert_conserved
 
 import drhc_env
 from drhc_env.network import (
@@ -21,6 +20,7 @@ from drhc_env.network import (
     Network,
     NoLoss,
 )
+from tests.network.newest_plan_model import NONE, assert_conserved
 
 PLAN_SHAPE = (3, 2)
 # vehicle 1 sends to 0, 2, 3 (N_f = 3); 0 sends to 1, 2 (N_f = 2); 2 and 3 send to 1 (N_f = 1)

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from newest_plan_model import NONE, NewestPlanModel, assert_conserved
 
 from drhc_env.network import (
     BernoulliLoss,
@@ -21,6 +20,7 @@ from drhc_env.network import (
     MessageLane,
     Network,
 )
+from tests.network.newest_plan_model import NONE, NewestPlanModel, assert_conserved
 
 
 @settings(deadline=None, max_examples=60)

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from newest_plan_model import NONE, NewestPlanModel, assert_conserved
 
 import drhc_env
 from drhc_env.network import (
@@ -26,6 +25,7 @@ from drhc_env.network import (
     Network,
 )
 from drhc_env.spaces import project_shares
+from tests.network.newest_plan_model import NONE, NewestPlanModel, assert_conserved
 
 INF = 10**9
 PLAN_SHAPE = (3, 2)

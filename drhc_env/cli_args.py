@@ -1,0 +1,63 @@
+"""Command-line options that several ``drhc-bench`` subcommands share (one definition each)."""
+
+from __future__ import annotations
+
+import argparse
+
+from drhc_env.diagnosis.config import DIAGNOSIS_MODES
+
+
+def add_scenario_overrides(p: argparse.ArgumentParser, with_delay: bool = True) -> None:
+    """``--delay`` (unless ``with_delay`` is false), ``--fault``, ``--duration``, ``--diagnosis``.
+
+    The scenario overrides of DESIGN §4; :func:`drhc_env.cli_run.scenario_overrides` reads them.
+    """
+    if with_delay:
+        p.add_argument(
+            "--delay",
+            type=int,
+            metavar="D",
+            help="every inter-vehicle link delivers with delay D steps for the whole episode"
+            " (D=1: delay-free); links of a faulty device follow the fault's delay",
+        )
+    p.add_argument(
+        "--fault",
+        action="append",
+        metavar="V@T[:D]",
+        help="vehicle V's high-performance device fails at T s; its links then run with delay"
+        " D steps (default: from the bandwidth model). Repeatable. Given at least once, these"
+        " faults REPLACE the scenario's own faults",
+    )
+    p.add_argument("--duration", type=float, metavar="SEC", help="episode length in s")
+    p.add_argument(
+        "--diagnosis",
+        choices=DIAGNOSIS_MODES,
+        help="fault diagnoser of thesis Ch. 3 (overrides the scenario's [diagnosis] mode)",
+    )
+
+
+def add_controllers_option(p: argparse.ArgumentParser) -> None:
+    """``-c/--controller`` (repeatable, required) into ``args.controllers``."""
+    p.add_argument(
+        "-c",
+        "--controller",
+        action="append",
+        required=True,
+        dest="controllers",
+        metavar="CONTROLLER",
+        help="registered controller (see 'drhc-bench list'); repeat to compare controllers",
+    )
+
+
+def add_settings_option(p: argparse.ArgumentParser) -> None:
+    """``--set KEY=VALUE`` (repeatable) into ``args.settings``; parsed by ``parse_settings``."""
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        dest="settings",
+        metavar="KEY=VALUE",
+        help="controller setting, e.g. --set solver=ipopt (VALUE is parsed as JSON if it can"
+        " be, else taken as text); CONTROLLER.KEY=VALUE sets it for one controller only."
+        " Repeatable",
+    )
