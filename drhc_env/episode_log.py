@@ -6,6 +6,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from drhc_env.arrays import filled
+
 if TYPE_CHECKING:
     from drhc_env.diagnosis.scoring import DiagnosisRecord
     from drhc_env.env import FleetParallelEnv
@@ -44,12 +46,12 @@ class EpisodeLog:
         self.position_index = list(model.position_index)
         self.S = env.config.costs.S
         self.links = (env._recv, env._send, env._link_offset)
-        self.states = np.full((k + 1, nv, model.n), np.nan)
-        self.inputs = np.full((k, nv, model.m), np.nan)
-        self.plans = np.full((k, nv, h, model.n), np.nan)
-        self.formation_error = np.full(k + 1, np.nan)
-        self.tracking = np.full((k, nv), np.nan)
-        self.effort = np.full((k, nv), np.nan)
+        self.states = filled((k + 1, nv, model.n), np.nan)
+        self.inputs = filled((k, nv, model.m), np.nan)
+        self.plans = filled((k, nv, h, model.n), np.nan)
+        self.formation_error = filled(k + 1, np.nan)
+        self.tracking = filled((k, nv), np.nan)
+        self.effort = filled((k, nv), np.nan)
         self.bandwidth = np.zeros((k, nv))
         self.age_sum = np.zeros(k + 1)
         self.age_count = np.zeros(k + 1)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from drhc_env.arrays import filled
+
 NONE = -1
 """Marks an empty slot or 'no message held yet'."""
 
@@ -26,10 +28,10 @@ class MessageLane:
         self.n_links = n_links
         self.max_delay = int(max_delay)
         self.size = self.max_delay + 1
-        self.due = np.full((self.size, n_links), NONE, dtype=np.int64)
+        self.due = filled((self.size, n_links), NONE, np.int64)
         # One extra, never-written slot (index n_links) that always reads "nothing held": callers
         # gather padded observation slots from it without masking.
-        self.held_ext = np.full(n_links + 1, NONE, dtype=np.int64)
+        self.held_ext = filled(n_links + 1, NONE, np.int64)
         self.held_sent = self.held_ext[:n_links]
         self.counts = {
             "sent": 0,

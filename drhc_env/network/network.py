@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drhc_env.arrays import filled
 from drhc_env.network.faults import FaultSchedule
 from drhc_env.network.lane import NONE, MessageLane
 from drhc_env.network.loss import LossModel, NoLoss
@@ -114,6 +115,7 @@ class Network:
         # Both depend only on the configuration: decide once which fast paths apply.
         self._ideal_acks = not self.faults.events and isinstance(self.ack_loss, NoLoss)
         self._static = self._static_delays()
+        self._ring: np.ndarray = np.zeros((0,))  # sized by reset
         self.reset(np.random.default_rng(0))
 
     def reset(self, rng: np.random.Generator) -> None:
@@ -122,20 +124,24 @@ class Network:
         self.plans = MessageLane(self.n_links, self._lane_delay)
         self.acks = MessageLane(self.n_links, self._lane_delay)
         size = self.plans.size
-        self._ring = np.zeros((size, self.n_vehicles, *self.plan_shape))
-        self._ack_value = np.full((size, self.n_links), NONE, dtype=np.int64)
+        ring_shape = (size, self.n_vehicles, *self.plan_shape)
+        if self._ring.shape != ring_shape:
+            # Rows are read only where _ring_step says they were written this episode, so the
+            # ring is allocated once and reused across episodes.
+            self._ring = np.zeros(ring_shape)
+        self._ack_value = filled((size, self.n_links), NONE, np.int64)
         # Index n_links of the *_ext arrays is a padding slot that never holds anything.
         self.held_plan_ext = np.zeros((self.n_links + 1, *self.plan_shape))
         self.held_plan = self.held_plan_ext[: self.n_links]
-        self.acked_ext = np.full(self.n_links + 1, NONE, dtype=np.int64)
+        self.acked_ext = filled(self.n_links + 1, NONE, np.int64)
         self.acked_sent = self.acked_ext[: self.n_links]
-        self._held_before = np.full(self.n_links, NONE, dtype=np.int64)
+        self._held_before = filled(self.n_links, NONE, np.int64)
         self.settle_step: int | None = None
         """With fixed delays: the step from which plan ages and acknowledgments stay constant."""
         self.delay = np.ones(self.n_links, dtype=np.int64)
         self._last_sent = NONE
         self._run_start = 0
-        self._ring_step = np.full(size, NONE, dtype=np.int64)  # send step held by each ring row
+        self._ring_step = filled(size, NONE, np.int64)  # send step held by each ring row
         if self._static is not None:
             self.delay = self._static.copy()
             self._static_max = int(self._static.max(initial=0))
