@@ -225,6 +225,10 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         )
         self._seed_seq = np.random.SeedSequence()
         self._renderer: Any = None
+        self.tube_overlay: np.ndarray | None = None
+        """(N_v, 2) tube half-widths α in m per position axis that ``render()`` draws around the
+        vehicles (thesis Ch. 5); set by the runner from controllers with ``tube_radii()``, or by
+        you; cleared by ``reset``. Display only: nothing in the dynamics reads it."""
         self._reusable_targets: TargetTrack | None = None
         self.log: EpisodeLog | None = None
         self.k = 0
@@ -280,6 +284,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self.network.reset(np.random.default_rng(net_seq))
         if self.diagnosis is not None:
             self.diagnosis.reset(np.random.default_rng(diag_seq))
+        self.tube_overlay = None
         self._settled: tuple[np.ndarray, ...] | None = None
         self._settled_ages: tuple[float, float] = (0.0, 0.0)
         self._age_total: tuple[float, float] = (0.0, 0.0)

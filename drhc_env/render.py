@@ -3,8 +3,9 @@
 One frame shows every vehicle (a numbered dot, red while its transmitter or receiver is faulty,
 inside a faint disc of the collision radius), the communication graph (grey lines, with an arrow
 from leader to follower for directed graphs), each vehicle's current target (``x``), each
-vehicle's last broadcast plan (a faint line, ``action_mode="plan"`` only) and a title with the
-scenario name and the time. The view follows the fleet.
+vehicle's last broadcast plan (a faint line, ``action_mode="plan"`` only), the tubes of thesis
+Ch. 5 when ``env.tube_overlay`` holds them (orange boxes of half-widths α around each vehicle)
+and a title with the scenario name and the time. The view follows the fleet.
 
 The figure and its artists are built once; :meth:`FleetRenderer.draw` only updates their data.
 matplotlib is imported here, lazily, so that importing :mod:`drhc_env` does not import it.
@@ -23,6 +24,7 @@ FAULTY_COLOUR = "#d62728"
 TARGET_COLOUR = "#2ca02c"
 EDGE_COLOUR = "#8c8c8c"
 PLAN_COLOUR = "#1f77b4"
+TUBE_COLOUR = "#ff7f0e"
 FIGSIZE = 4.8  # inches; with DPI = 100 the frames are 480 × 480 pixels
 DPI = 100
 MARGIN = 0.08  # fraction of the view added on every side
@@ -47,7 +49,7 @@ class FleetRenderer:
     """
 
     def __init__(self, env: Any, human: bool = False) -> None:
-        from matplotlib.collections import EllipseCollection, LineCollection
+        from matplotlib.collections import EllipseCollection, LineCollection, PolyCollection
         from matplotlib.ticker import MaxNLocator
 
         self.env = env
@@ -101,6 +103,10 @@ class FleetRenderer:
             [], colors=EDGE_COLOUR, linewidths=0.7, alpha=0.8, zorder=2
         )
         ax.add_collection(self._edge_lines)
+        self._tubes: Any = PolyCollection(
+            [], facecolors="none", edgecolors=TUBE_COLOUR, linewidths=0.9, alpha=0.9, zorder=2
+        )
+        ax.add_collection(self._tubes)
         self._arrows: Any = None
         if self._directed and len(self._edges):
             ne = len(self._edges)
@@ -188,6 +194,7 @@ class FleetRenderer:
                 label.xy = (float(xy[i, 0]), float(xy[i, 1]))
 
         self._draw_edges(xy, finite)
+        self._draw_tubes(xy, finite)
         plan_xy = self._draw_plans(k)
 
         name = env.config.name
@@ -221,6 +228,18 @@ class FleetRenderer:
             self._arrows.set_UVC(
                 np.where(good, d[:, 0] / safe, 0.0), np.where(good, d[:, 1] / safe, 0.0)
             )
+
+    def _draw_tubes(self, xy: np.ndarray, finite: np.ndarray) -> None:
+        """Boxes |ξ − ξ^i| ≤ α^i per position axis (eq. 5.8) from ``env.tube_overlay``."""
+        alpha = getattr(self.env, "tube_overlay", None)
+        if alpha is None:
+            self._tubes.set_verts([])
+            return
+        a = np.asarray(alpha, dtype=float).reshape(self._nv, 2)
+        show = finite & np.isfinite(a).all(axis=1) & (a > 0).any(axis=1)
+        corners = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
+        boxes = xy[show, None, :] + corners[None] * a[show, None, :]
+        self._tubes.set_verts(list(boxes))
 
     def _draw_plans(self, k: int) -> np.ndarray:
         """Each vehicle's last broadcast plan; returns the finite plan positions (M, 2)."""

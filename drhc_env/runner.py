@@ -204,6 +204,8 @@ def rollout(
                 for other, alpha in ctrls[a].tube_radii().items():
                     j = index[other]
                     tubes[k, j] = np.maximum(tubes[k, j], alpha)
+            if env.render_mode is not None:
+                env.tube_overlay = tubes[k].copy()
         obs, *_ = env.step(actions)
         delays[k] = env.network.delay
         k += 1

@@ -151,3 +151,35 @@ def test_absurd_plans_do_not_break_the_view() -> None:
 def test_importing_env_does_not_import_matplotlib() -> None:
     code = "import sys, drhc_env.env; sys.exit('matplotlib' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
+
+
+def _orange_pixels(frame: np.ndarray) -> int:
+    r, g, b = (frame[..., i].astype(int) for i in range(3))
+    return int(((r > 200) & (g > 90) & (g < 170) & (b < 80)).sum())  # TUBE_COLOUR #ff7f0e
+
+
+def test_tube_overlay_draws_boxes_and_reset_clears_it() -> None:
+    env = FleetParallelEnv("tube_lti_6", render_mode="rgb_array")
+    env.reset(seed=0)
+    before = env.render()
+    assert before is not None and _orange_pixels(before) == 0
+    env.tube_overlay = np.tile([2.0, 1.0], (env.n_vehicles, 1))
+    boxed = env.render()
+    assert boxed is not None and _orange_pixels(boxed) > 200
+    env.reset(seed=0)
+    assert env.tube_overlay is None
+    cleared = env.render()
+    assert cleared is not None and _orange_pixels(cleared) == 0
+
+
+def test_rollout_hands_the_tubes_to_the_renderer() -> None:
+    pytest.importorskip("casadi")
+    import drhc_env
+
+    env = drhc_env.parallel_env("tube_lti_6", render_mode="rgb_array", duration=6.5)
+    result = drhc_env.rollout(env, "tube_drhc", seed=0)
+    assert result.tubes is not None and env.tube_overlay is not None
+    np.testing.assert_array_equal(env.tube_overlay, result.tubes[-1])
+    assert (env.tube_overlay > 0).any()  # vehicle 2 failed at 5 s: its neighbours draw tubes
+    frame = env.render()
+    assert frame is not None and _orange_pixels(frame) > 0
