@@ -49,6 +49,9 @@ def solve_box_qp(
         at_l = mu + (lower - z) > 0
         at_u = (mu + (upper - z) < 0) & ~at_l
         key = (at_l.tobytes(), at_u.tobytes())
+        if key == prev:  # the sets repeat: z and μ are already those of this active set
+            break
+        prev = key
         fixed = at_l | at_u
         free = ~fixed
         z = np.where(at_l, lower, np.where(at_u, upper, z))
@@ -60,9 +63,6 @@ def solve_box_qp(
                 return None
         mu = h @ z + c
         mu[free] = 0.0
-        if key == prev:
-            break
-        prev = key
     t = tol * scale
     ok = (
         np.all(z >= lower - t)
@@ -93,6 +93,9 @@ def _solve_dual(
         at_l = mu + (lower - z) > 0
         at_u = (mu + (upper - z) < 0) & ~at_l
         key = (at_l.tobytes(), at_u.tobytes())
+        if key == prev:  # the sets repeat: z and μ are already those of this active set
+            break
+        prev = key
         act = np.flatnonzero(at_l | at_u)
         z = z_star.copy()
         mu = np.zeros_like(z)
@@ -105,9 +108,6 @@ def _solve_dual(
             z += hinv[:, act] @ nu
             z[act] = target
             mu[act] = nu
-        if key == prev:
-            break
-        prev = key
     scale = 1.0 + float(np.abs(c).max(initial=0.0)) + float(np.abs(h).max(initial=0.0))
     t = tol * scale
     grad = h @ z + c

@@ -211,11 +211,16 @@ class TubeDRHC(DRHCController):
 
     def _track_tubes(self, obs: Mapping[str, np.ndarray], tubes: Mapping[int, np.ndarray]) -> None:
         """Feed the tube monitor with this step's held plans and predicted tubes."""
+        pending = self.monitor.pending_slots()
+        if not tubes and not pending:  # nothing to check, store or draw (the usual case)
+            if self._now_tubes:
+                self._now_tubes = {}
+            return
         spec = self._spec
         assert spec is not None
-        k = round(float(np.asarray(obs["time"])[0]) / spec.dt)
+        k = round(float(obs["time"][0]) / spec.dt)
         pos = list(spec.model.position_index)
-        ages = np.asarray(obs["leader_ages"])
+        ages = obs["leader_ages"]
         self._now_tubes = {
             spec.leaders[s]: tab[min(max(round(float(ages[s])), 1), len(tab) - 1)]
             for s, tab in tubes.items()
@@ -223,13 +228,10 @@ class TubeDRHC(DRHCController):
         }
         # Only slots with a tube now or a prediction pending need the monitor (it has nothing
         # to check or store for the others).
-        pending = self.monitor.pending_slots()
-        for slot in np.flatnonzero(np.asarray(obs["leader_mask"]) > 0.5):
-            if int(slot) not in tubes and int(slot) not in pending:
-                continue
-            send = k - round(float(obs["leader_ages"][slot]))
-            plan = np.asarray(obs["leader_plans"][slot])[:, pos]
-            self.monitor.update(int(slot), send, plan, tubes.get(int(slot)))
+        for slot in [int(s) for s in np.flatnonzero(obs["leader_mask"] > 0.5)]:
+            if slot in tubes or slot in pending:
+                send = k - round(float(ages[slot]))
+                self.monitor.update(slot, send, obs["leader_plans"][slot][:, pos], tubes.get(slot))
 
     def counters(self) -> dict[str, float]:
         """Solver counters plus the tube counters (checks, violations, constrained steps)."""

@@ -51,7 +51,7 @@ class TubeRadii:
     ) -> None:
         self.model, self.dt, self.nh = model, float(dt), int(horizon_steps)
         self._nl_kwargs = nonlinear
-        self._tables: dict[tuple[int, tuple[float, ...]], np.ndarray] = {}
+        self._tables: dict[tuple[int, bytes], np.ndarray] = {}
         self.lti: EllipsoidTube | None = None
         if isinstance(model, LTIModel):
             self.lti = shared_lti_tube(model, self.nh * self.dt, method)
@@ -60,7 +60,7 @@ class TubeRadii:
 
     def table(self, d: int, mu: np.ndarray) -> np.ndarray:
         """α at every plan sample s = 0 … N (N + 1, p) for delay d and μ (memoized; read-only)."""
-        key = (d, tuple(float(v) for v in np.atleast_1d(mu)))
+        key = (d, np.asarray(mu, dtype=float).tobytes())
         tab = self._tables.get(key)
         if tab is not None:
             return tab
