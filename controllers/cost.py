@@ -152,15 +152,19 @@ def stack_theta(
 ) -> np.ndarray:
     """The parameter vector θ every back-end takes (unused reference samples, NaN, become 0).
 
+    Layout: [x0 (n), x^c at h = 0 … N ((N + 1)·n), refs, offsets, leader targets, y0].
+
     Args:
         x0: Own state (n,).
-        xc: Own target x^{c,i} (n,).
+        xc: Own target x^{c,i}: (n,) held over the horizon (eq. 2.32 as written: the target as
+            known now), or (N + 1, n) its trajectory over the horizon when the vehicle knows it.
         refs: Leaders' aligned plans (rows, N + 1, n), NaN where a tail stands in.
         offsets: r^{ij} per leader term (rows, n).
         leader_xc: Leaders' targets x^{c,j} (rows, n), for the tail cost (4.3c).
         y0: Last sample of each leader's plan (rows, n): the tails' start (4.5c).
     """
+    rows = np.broadcast_to(xc, (refs.shape[1], len(x0)))  # (N + 1, n)
     return np.concatenate(
-        [x0, xc, np.nan_to_num(refs, nan=0.0).ravel(), offsets.ravel(), leader_xc.ravel(),
-         y0.ravel()]
+        [x0, rows.ravel(), np.nan_to_num(refs, nan=0.0).ravel(), offsets.ravel(),
+         leader_xc.ravel(), y0.ravel()]
     )  # fmt: skip

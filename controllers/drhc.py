@@ -95,7 +95,9 @@ class DRHCController:
             raise RuntimeError(f"{self.name}: call reset(spec) before act()")
         st = self.settings
         x0 = np.asarray(obs["state"], dtype=float)
-        xc = np.asarray(obs["target"], dtype=float)
+        # x^c over the horizon: (N + 1, n) when the trajectory is known, else (n,) held.
+        plan_known = st.use_target_plan and "target_plan" in obs
+        xc = np.asarray(obs["target_plan"] if plan_known else obs["target"], dtype=float)
         faulty = self.faulty_leaders(obs)
         if faulty is not None:  # eq. 4.2: d = 1 for leaders outside V_F^i (delay-free mode)
             obs = {**obs, "leader_ages": np.where(faulty, obs["leader_ages"], 1.0)}
@@ -173,7 +175,8 @@ class DRHCController:
         x[0] = x0
         for h in range(nh):
             # The shifted inputs, then the terminal law on the state they lead to.
-            u[h] = shifted[h] if h < len(shifted) else self.K @ (x[h] - xc)
+            target = xc[h] if xc.ndim == 2 else xc
+            u[h] = shifted[h] if h < len(shifted) else self.K @ (x[h] - target)
             u[h] = np.clip(u[h], model.u_min, model.u_max)
             x[h + 1] = self._stepper(x[h], u[h])
         return Solution(u, x, False, False)

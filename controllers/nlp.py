@@ -395,8 +395,9 @@ class NonlinearProblem(ShootingNLP):
         settings: Any,
     ) -> None:
         n, nh, rows = model.n, spec.horizon_steps, len(pattern)
-        # θ = [x0, xc, refs (rows, nh+1, n), offsets, leader targets, y0], as in CondensedQP.
-        th_ref = 2 * n
+        # θ = [x0, xc (nh+1, n), refs (rows, nh+1, n), offsets, leader targets, y0], as in
+        # CondensedQP.
+        th_ref = n + (nh + 1) * n
         th_off = th_ref + rows * (nh + 1) * n
         th_lxc = th_off + rows * n
         th_y0 = th_lxc + rows * n
@@ -430,7 +431,7 @@ class NonlinearProblem(ShootingNLP):
         th_ref, th_off, th_lxc, _ = self._theta_layout
         row, i = blk.row, blk.index
         if blk.kind == "own_x":
-            return xs[0][i] - th[n : 2 * n]
+            return xs[0][i] - th[n + i * n : n + (i + 1) * n]
         if blk.kind == "own_u":
             return us[0][i]
         offset = th[th_off + row * n : th_off + (row + 1) * n]

@@ -131,9 +131,9 @@ class CondensedQP:
         # z = [U (nh·m), V_row (tail·m) …]
         z_off = np.cumsum([0, nh * m, *[t * m for t in tails]])
         self.nz = nz = int(z_off[-1])
-        # θ = [x0, xc, refs (rows, nh+1, n), offsets, leader targets, y0 (rows, n each)]
+        # θ = [x0, xc (nh+1, n), refs (rows, nh+1, n), offsets, leader targets, y0 (rows, n)]
         th_x0, th_xc = 0, n
-        th_ref = 2 * n
+        th_ref = th_xc + (nh + 1) * n
         th_off = th_ref + rows * (nh + 1) * n
         th_lxc = th_off + rows * n
         th_y0 = th_lxc + rows * n
@@ -229,8 +229,8 @@ class CondensedQP:
             h = blk.index
             a[:, : nh * m] = self._gamma[h]
             b[:, th_x0 : th_x0 + n] = -self._phi[h]
-        if blk.kind == "own_x":
-            b[:, th_xc : th_xc + n] = eye
+        if blk.kind == "own_x":  # the target at the block's own sample h
+            b[:, th_xc + blk.index * n : th_xc + (blk.index + 1) * n] = eye
         elif blk.kind == "couple_ref":
             ref = th_ref + (row * (nh + 1) + blk.index) * n
             b[:, ref : ref + n] += eye

@@ -31,6 +31,10 @@ class DRHCSettings:
             taken as delay-free (d = 1, eq. 4.2), those in V_F^i with their measured delay.
             Without a diagnoser in the scenario and without this option every leader is
             taken with its measured delay (no switch).
+        use_target_plan: Track the target's trajectory over the horizon when the observation
+            carries it (``target_plan``: scenarios with ``targets.knowledge = "trajectory"``);
+            ``False`` (or a scenario without it) holds the current target over the horizon, as
+            eq. 2.32 is written.
     """
 
     tail: Literal["estimate", "zero_input", "hold_last", "as_current", "none"] = "estimate"
@@ -41,6 +45,7 @@ class DRHCSettings:
     max_tail: int = 64
     fail_every: int = 0
     oracle_diagnosis: bool = False
+    use_target_plan: bool = True
 
     def __post_init__(self) -> None:
         if self.speed_sides < 3:

@@ -264,3 +264,42 @@ def test_pickled_controllers_continue_identically(name):
     assert after - before > 0
     assert sum(c.constrained_solves for c in clones.values()) == after
     np.testing.assert_array_equal(env.state(), env_clone.state())
+
+
+# -- target trajectory known (targets.knowledge = "trajectory") ------------------------------
+def test_stack_theta_holds_a_single_target_over_the_horizon():
+    from controllers.cost import stack_theta
+
+    n, rows, nh = 4, 2, 5
+    rng = np.random.default_rng(0)
+    x0, xc = rng.normal(size=n), rng.normal(size=n)
+    refs = rng.normal(size=(rows, nh + 1, n))
+    refs[0, -1] = np.nan  # a tail sample: becomes 0
+    rest = [rng.normal(size=(rows, n)) for _ in range(3)]
+    held = stack_theta(x0, xc, refs, *rest)
+    tiled = stack_theta(x0, np.tile(xc, (nh + 1, 1)), refs, *rest)
+    np.testing.assert_array_equal(held, tiled)
+    assert held.size == n + (nh + 1) * n + rows * (nh + 1) * n + 3 * rows * n
+    np.testing.assert_array_equal(held[n : n + (nh + 1) * n].reshape(nh + 1, n), [xc] * (nh + 1))
+
+
+@pytest.mark.parametrize("scenario", ["formation_lti_3", "hovercraft_6"])
+def test_constant_target_plan_gives_the_same_action_as_the_current_target(scenario):
+    env = parallel_env(scenario, target_knowledge="trajectory")
+    obs, _ = env.reset(seed=1)
+    a = env.possible_agents[0]
+    spec = env.agent_spec(a)
+    with_plan = make_controller("delayed_drhc", spec, 0)
+    without = make_controller("delayed_drhc", spec, 0, use_target_plan=False)
+    o = {k: v.copy() for k, v in obs[a].items()}
+    o["target_plan"] = np.tile(o["target"], (spec.horizon_steps + 1, 1))
+    np.testing.assert_allclose(with_plan.act(o)["u"], without.act(o)["u"], rtol=1e-9, atol=1e-9)
+
+
+def test_known_target_trajectory_tracks_a_moving_target_better():
+    def tracking(use: bool) -> float:
+        env = parallel_env("formation_lti_3", target_knowledge="trajectory", duration=10.0)
+        res = rollout(env, "noncooperative", seed=0, use_target_plan=use)
+        return float(res.metrics["tracking_error_mean"])
+
+    assert tracking(True) < tracking(False)
