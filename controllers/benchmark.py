@@ -76,7 +76,7 @@ def _opti_anchor(delay: int, steps: int) -> dict[str, Any]:
         data = (o["state"], o["target"], refs, o["leader_offsets"][slots],
                 o["leader_targets"][slots], o["leader_plans"][slots, -1])  # fmt: skip
         t0 = time.perf_counter()
-        qp = ctrl._problems.get(pattern) or ctrl._build(pattern)
+        qp = ctrl._problems.get((pattern, 1)) or ctrl._build(pattern)
         sol = qp.solve(qp.theta(*data), o["state"])
         qp_ms.append((time.perf_counter() - t0) * 1e3)
         t0 = time.perf_counter()

@@ -152,7 +152,8 @@ def stack_theta(
 ) -> np.ndarray:
     """The parameter vector θ every back-end takes (unused reference samples, NaN, become 0).
 
-    Layout: [x0 (n), x^c at h = 0 … N ((N + 1)·n), refs, offsets, leader targets, y0].
+    Layout: [x0 (n), x^c, refs, offsets, leader targets, y0]; x^c is (n,) for a problem built
+    with one target sample, (N + 1)·n for one built with the target's trajectory.
 
     Args:
         x0: Own state (n,).
@@ -163,8 +164,7 @@ def stack_theta(
         leader_xc: Leaders' targets x^{c,j} (rows, n), for the tail cost (4.3c).
         y0: Last sample of each leader's plan (rows, n): the tails' start (4.5c).
     """
-    rows = np.broadcast_to(xc, (refs.shape[1], len(x0)))  # (N + 1, n)
     return np.concatenate(
-        [x0, rows.ravel(), np.nan_to_num(refs, nan=0.0).ravel(), offsets.ravel(),
+        [x0, np.ravel(xc), np.nan_to_num(refs, nan=0.0).ravel(), offsets.ravel(),
          leader_xc.ravel(), y0.ravel()]
     )  # fmt: skip

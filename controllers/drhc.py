@@ -84,7 +84,7 @@ class DRHCController:
         self.K = k_gain
         self._stepper = model.make_stepper(spec.dt)
         self._zero_u = zero_u
-        self._problems: dict[tuple[LeaderTerm, ...], Any] = {}
+        self._problems: dict[tuple[tuple[LeaderTerm, ...], int], Any] = {}  # (pattern, x^c rows)
         self._prev: Solution | None = None
         self.solver_failures = self.solves = self.constrained_solves = 0
 
@@ -102,9 +102,10 @@ class DRHCController:
         if faulty is not None:  # eq. 4.2: d = 1 for leaders outside V_F^i (delay-free mode)
             obs = {**obs, "leader_ages": np.where(faulty, obs["leader_ages"], 1.0)}
         pattern = coupling_pattern(obs, st.tail, spec.horizon_steps, st.max_tail)
-        problem = self._problems.get(pattern)
+        samples = spec.horizon_steps + 1 if xc.ndim == 2 else 1
+        problem = self._problems.get((pattern, samples))
         if problem is None:
-            problem = self._problems[pattern] = self._build(pattern)
+            problem = self._problems[pattern, samples] = self._build(pattern, samples)
         refs = aligned_references(obs, pattern, st.tail, spec.horizon_steps, self._free_step)
         slots = [t.slot for t in pattern]
         theta = problem.theta(
@@ -152,17 +153,19 @@ class DRHCController:
         out: np.ndarray = self._stepper(y, self._zero_u)
         return out
 
-    def _build(self, pattern: tuple[LeaderTerm, ...]) -> Any:
+    def _build(self, pattern: tuple[LeaderTerm, ...], target_samples: int = 1) -> Any:
         spec = self._spec
         assert spec is not None
         if self._backend == "qp":
             from drhc_env.models import LTIModel
 
             assert isinstance(spec.model, LTIModel)
-            return CondensedQP(spec, spec.model, self.P, pattern, self.settings.speed_sides)
+            return CondensedQP(
+                spec, spec.model, self.P, pattern, self.settings.speed_sides, target_samples
+            )
         from controllers.nlp import NonlinearProblem
 
-        return NonlinearProblem(spec, spec.model, self.P, pattern, self.settings)
+        return NonlinearProblem(spec, spec.model, self.P, pattern, self.settings, target_samples)
 
     def _fallback(self, x0: np.ndarray, xc: np.ndarray) -> Solution:
         """Eq. 6.8a: the previous inputs shifted by one step, the terminal law appended."""

@@ -376,6 +376,7 @@ class NonlinearProblem(ShootingNLP):
         pattern: Leader terms (slots, delays d, tail lengths).
         settings: Controller settings; its ``nlp_solver`` picks the plug-in (e.g. a
             :class:`~controllers.settings.DRHCSettings`).
+        target_samples: 1 (the target held over the horizon) or N + 1 (its trajectory).
 
     Attributes:
         n, m, nh: State, input and horizon sizes.
@@ -393,11 +394,15 @@ class NonlinearProblem(ShootingNLP):
         p: np.ndarray,
         pattern: tuple[LeaderTerm, ...],
         settings: Any,
+        target_samples: int = 1,
     ) -> None:
         n, nh, rows = model.n, spec.horizon_steps, len(pattern)
-        # θ = [x0, xc (nh+1, n), refs (rows, nh+1, n), offsets, leader targets, y0], as in
-        # CondensedQP.
-        th_ref = n + (nh + 1) * n
+        # θ = [x0, xc (target_samples, n), refs (rows, nh+1, n), offsets, leader targets, y0],
+        # as in CondensedQP.
+        if target_samples not in (1, nh + 1):
+            raise ValueError(f"target_samples must be 1 or N + 1 = {nh + 1}, got {target_samples}")
+        self.target_samples = target_samples
+        th_ref = n + target_samples * n
         th_off = th_ref + rows * (nh + 1) * n
         th_lxc = th_off + rows * n
         th_y0 = th_lxc + rows * n
@@ -431,7 +436,8 @@ class NonlinearProblem(ShootingNLP):
         th_ref, th_off, th_lxc, _ = self._theta_layout
         row, i = blk.row, blk.index
         if blk.kind == "own_x":
-            return xs[0][i] - th[n + i * n : n + (i + 1) * n]
+            j = i if self.target_samples > 1 else 0
+            return xs[0][i] - th[n + j * n : n + (j + 1) * n]
         if blk.kind == "own_u":
             return us[0][i]
         offset = th[th_off + row * n : th_off + (row + 1) * n]

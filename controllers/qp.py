@@ -121,6 +121,7 @@ class CondensedQP:
         p: np.ndarray,
         pattern: tuple[LeaderTerm, ...],
         speed_sides: int = 16,
+        target_samples: int = 1,
     ) -> None:
         stepper = model.make_stepper(spec.dt)
         ad, bd = stepper.ad, stepper.bd
@@ -131,9 +132,12 @@ class CondensedQP:
         # z = [U (nh·m), V_row (tail·m) …]
         z_off = np.cumsum([0, nh * m, *[t * m for t in tails]])
         self.nz = nz = int(z_off[-1])
-        # θ = [x0, xc (nh+1, n), refs (rows, nh+1, n), offsets, leader targets, y0 (rows, n)]
+        # θ = [x0, xc (target_samples, n), refs (rows, nh+1, n), offsets, leader targets, y0]
+        if target_samples not in (1, nh + 1):
+            raise ValueError(f"target_samples must be 1 or N + 1 = {nh + 1}, got {target_samples}")
+        self.target_samples = target_samples
         th_x0, th_xc = 0, n
-        th_ref = th_xc + (nh + 1) * n
+        th_ref = th_xc + target_samples * n
         th_off = th_ref + rows * (nh + 1) * n
         th_lxc = th_off + rows * n
         th_y0 = th_lxc + rows * n
@@ -229,8 +233,9 @@ class CondensedQP:
             h = blk.index
             a[:, : nh * m] = self._gamma[h]
             b[:, th_x0 : th_x0 + n] = -self._phi[h]
-        if blk.kind == "own_x":  # the target at the block's own sample h
-            b[:, th_xc + blk.index * n : th_xc + (blk.index + 1) * n] = eye
+        if blk.kind == "own_x":  # the target at the block's sample h (or the one held target)
+            j = blk.index if self.target_samples > 1 else 0
+            b[:, th_xc + j * n : th_xc + (j + 1) * n] = eye
         elif blk.kind == "couple_ref":
             ref = th_ref + (row * (nh + 1) + blk.index) * n
             b[:, ref : ref + n] += eye

@@ -267,7 +267,7 @@ def test_pickled_controllers_continue_identically(name):
 
 
 # -- target trajectory known (targets.knowledge = "trajectory") ------------------------------
-def test_stack_theta_holds_a_single_target_over_the_horizon():
+def test_stack_theta_layout_for_a_held_target_and_a_trajectory():
     from controllers.cost import stack_theta
 
     n, rows, nh = 4, 2, 5
@@ -277,10 +277,11 @@ def test_stack_theta_holds_a_single_target_over_the_horizon():
     refs[0, -1] = np.nan  # a tail sample: becomes 0
     rest = [rng.normal(size=(rows, n)) for _ in range(3)]
     held = stack_theta(x0, xc, refs, *rest)
-    tiled = stack_theta(x0, np.tile(xc, (nh + 1, 1)), refs, *rest)
-    np.testing.assert_array_equal(held, tiled)
-    assert held.size == n + (nh + 1) * n + rows * (nh + 1) * n + 3 * rows * n
-    np.testing.assert_array_equal(held[n : n + (nh + 1) * n].reshape(nh + 1, n), [xc] * (nh + 1))
+    traj = stack_theta(x0, np.tile(xc, (nh + 1, 1)), refs, *rest)
+    tail = rows * (nh + 1) * n + 3 * rows * n
+    assert held.size == 2 * n + tail and traj.size == n + (nh + 1) * n + tail
+    np.testing.assert_array_equal(held[2 * n :], traj[n + (nh + 1) * n :])
+    np.testing.assert_array_equal(traj[n : n + (nh + 1) * n].reshape(nh + 1, n), [xc] * (nh + 1))
 
 
 @pytest.mark.parametrize("scenario", ["formation_lti_3", "hovercraft_6"])

@@ -58,7 +58,7 @@ def test_hovercraft_delay_5_rollout_completes_without_failures(hover_run):
     # Plans arrived with age 5 and the tail of every leader was estimated (eqs. 4.3c, 4.5).
     assert res.metrics["message_age_mean"] == pytest.approx(5.0)
     for r in rec.values():
-        assert (LeaderTerm(0, 5, 5),) in r.inner._problems
+        assert ((LeaderTerm(0, 5, 5),), 1) in r.inner._problems
         assert all(isinstance(p, nlp.NonlinearProblem) for p in r.inner._problems.values())
     # The bounds were reached (the thrust saturates while the fleet accelerates).
     assert np.any(np.abs(res.inputs) >= 10.0 - 1e-9)
@@ -126,7 +126,7 @@ def test_without_leader_terms_nlp_equals_direct_single_vehicle_rhc():
     spec = env.agent_spec(agent)
     ctrl = make_controller("noncooperative", spec, 0)  # tail = "none": no leader term
     act = ctrl.act(obs[agent])
-    assert () in ctrl._problems and len(ctrl._problems) == 1
+    assert ((), 1) in ctrl._problems and len(ctrl._problems) == 1
     u_nlp = ctrl._prev.u
     u_ref, j_ref, cost_batch = _direct_rhc(
         spec, ctrl.P, obs[agent]["state"], obs[agent]["target"], env.model.make_stepper(env.dt)
