@@ -134,13 +134,15 @@ class TubeDRHC(DRHCController):
 
     def leader_tubes(self, obs: Mapping[str, np.ndarray]) -> dict[int, np.ndarray]:
         """α^j tables (N + 1, p) per leader slot that gets a tube (delayed or faulty)."""
-        ages = np.asarray(obs["leader_ages"])
-        flags = self.fault_view(obs)
+        flags = self.fault_view(obs).tolist()
+        ages = np.asarray(obs["leader_ages"]).tolist()
+        min_delay = self.tube_settings.min_delay
         out = {}
-        for slot in np.flatnonzero(np.asarray(obs["leader_mask"]) > 0.5):
-            d = max(round(float(ages[slot])), 1)
-            if d >= self.tube_settings.min_delay or flags[1 + slot] > 0.5:
-                out[int(slot)] = self.radii.table(d, self.mu)
+        for slot, present in enumerate(np.asarray(obs["leader_mask"]).tolist()):
+            if present > 0.5:
+                d = max(round(ages[slot]), 1)
+                if d >= min_delay or flags[1 + slot] > 0.5:
+                    out[slot] = self.radii.table(d, self.mu)
         return out
 
     def enlarged_offsets(
@@ -150,21 +152,25 @@ class TubeDRHC(DRHCController):
         spec = self._spec
         assert spec is not None
         pos = list(spec.model.position_index)
-        ages = np.asarray(obs["leader_ages"])
         offsets = np.array(obs["leader_offsets"], dtype=float)
         if not tubes:
             return offsets
-        now = {s: tab[min(max(round(float(ages[s])), 1), len(tab) - 1)] for s, tab in tubes.items()}
+        ages = np.asarray(obs["leader_ages"]).tolist()
+        alpha = np.zeros((len(offsets), len(pos)))  # α^j now, per leader slot (0: no tube)
+        for s, tab in tubes.items():
+            alpha[s] = tab[min(max(round(ages[s]), 1), len(tab) - 1)]
+        r = offsets[:, pos]
         if self.tube_settings.formation == "tight":
-            for slot, alpha in now.items():
-                offsets[slot, pos] += np.sign(offsets[slot, pos]) * alpha
+            offsets[:, pos] = r + np.sign(r) * alpha
             return offsets
-        grow = max(float(np.max(a)) for a in now.values())
-        for row in np.flatnonzero(np.asarray(obs["leader_mask"]) > 0.5):
-            r = offsets[row, pos]
-            norm = float(np.linalg.norm(r))
-            if norm > 0:
-                offsets[row, pos] = r * (norm + grow) / norm
+        norm = np.linalg.norm(r, axis=1)
+        grow = float(alpha.max())
+        scale = np.where(
+            (np.asarray(obs["leader_mask"]) > 0.5) & (norm > 0),
+            (norm + grow) / np.where(norm > 0, norm, 1.0),
+            1.0,
+        )
+        offsets[:, pos] = r * scale[:, None]
         return offsets
 
     def act(self, obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
