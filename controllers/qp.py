@@ -148,11 +148,13 @@ class CondensedQP:
         for _ in range(max([nh, *tails])):
             powers.append(ad @ powers[-1])
 
+        steps = [p_ @ bd for p_ in powers]  # A_d^k B_d: the effect of one input k steps later
+
         def gamma(h: int, width: int) -> np.ndarray:
             """Γ_h: effect of the first ``width`` inputs on the state after h steps."""
             g = np.zeros((n, width * m))
             for j in range(h):
-                g[:, j * m : (j + 1) * m] = powers[h - 1 - j] @ bd
+                g[:, j * m : (j + 1) * m] = steps[h - 1 - j]
             return g
 
         self._phi = np.array(powers[: nh + 1])  # (nh+1, n, n)
@@ -160,9 +162,12 @@ class CondensedQP:
 
         blocks = cost_blocks(spec, p, pattern)
         a_rows, b_rows = [], []
+        roots: dict[int, np.ndarray] = {}  # W^{1/2} per weight: the blocks share a few matrices
         for blk in blocks:
             a_blk, b_blk = self._affine_block(blk, powers, gamma, z_off, th_x0, th_xc, nth)
-            w = _sqrtm_psd(blk.weight)
+            w = roots.get(id(blk.weight))
+            if w is None:
+                w = roots[id(blk.weight)] = _sqrtm_psd(blk.weight)
             a_rows.append(w @ a_blk)
             b_rows.append(w @ b_blk)
         a_w = np.vstack(a_rows)  # residual_w = a_w z − b_w θ
