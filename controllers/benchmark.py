@@ -52,7 +52,7 @@ def _solve_latency(scenario: str, delay: int, duration: float | None) -> dict[st
 
 def _opti_anchor(delay: int, steps: int) -> dict[str, Any]:
     """The formation_lti_3 problem of vehicle 1 solved by the QP and by Opti+IPOPT, same data."""
-    from controllers.cost import aligned_references, coupling_pattern
+    from controllers.cost import aligned_references, coupling_pattern, stack_theta
     from controllers.drhc import DelayedDRHC
     from controllers.opti_reference import OptiReference
 
@@ -77,7 +77,7 @@ def _opti_anchor(delay: int, steps: int) -> dict[str, Any]:
                 o["leader_targets"][slots], o["leader_plans"][slots, -1])  # fmt: skip
         t0 = time.perf_counter()
         qp = ctrl._problems.get((pattern, 1)) or ctrl._build(pattern)
-        sol = qp.solve(qp.theta(*data), o["state"])
+        sol = qp.solve(stack_theta(*data), o["state"])
         qp_ms.append((time.perf_counter() - t0) * 1e3)
         t0 = time.perf_counter()
         u_ipopt, ok = opti.solve(*data)

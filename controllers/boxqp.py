@@ -44,7 +44,6 @@ def solve_box_qp(
     z = np.clip(start, lower, upper)
     mu = np.zeros_like(z)
     prev: tuple[bytes, bytes] | None = None
-    scale = 1.0 + float(np.abs(c).max(initial=0.0)) + float(np.abs(h).max(initial=0.0))
     for _ in range(max_iter):
         at_l = mu + (lower - z) > 0
         at_u = (mu + (upper - z) < 0) & ~at_l
@@ -63,15 +62,7 @@ def solve_box_qp(
                 return None
         mu = h @ z + c
         mu[free] = 0.0
-    t = tol * scale
-    ok = (
-        np.all(z >= lower - t)
-        and np.all(z <= upper + t)
-        and np.all(np.abs((h @ z + c)[~(at_l | at_u)]) <= t)
-        and np.all(mu[at_l] >= -t)
-        and np.all(mu[at_u] <= t)
-    )
-    return z if ok else None
+    return z if _is_kkt_point(h, c, lower, upper, z, at_l, at_u, tol) else None
 
 
 def _solve_dual(
@@ -108,15 +99,31 @@ def _solve_dual(
             z += hinv[:, act] @ nu
             z[act] = target
             mu[act] = nu
-    scale = 1.0 + float(np.abs(c).max(initial=0.0)) + float(np.abs(h).max(initial=0.0))
-    t = tol * scale
+    return z if _is_kkt_point(h, c, lower, upper, z, at_l, at_u, tol) else None
+
+
+def _is_kkt_point(
+    h: np.ndarray,
+    c: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    z: np.ndarray,
+    at_l: np.ndarray,
+    at_u: np.ndarray,
+    tol: float,
+) -> bool:
+    """Whether z is the minimizer: the KKT conditions hold to ``tol`` (scaled by the problem).
+
+    Bounds hold, the gradient vanishes on the free variables and has the sign of a bound
+    multiplier on the active ones.
+    """
+    t = tol * (1.0 + float(np.abs(c).max(initial=0.0)) + float(np.abs(h).max(initial=0.0)))
     grad = h @ z + c
     free = ~(at_l | at_u)
-    ok = (
+    return bool(
         np.all(z >= lower - t)
         and np.all(z <= upper + t)
         and np.all(np.abs(grad[free]) <= t)
         and np.all(grad[at_l] >= -t)
         and np.all(grad[at_u] <= t)
     )
-    return z if ok else None

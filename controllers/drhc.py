@@ -19,7 +19,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from controllers.cost import LeaderTerm, aligned_references, coupling_pattern
+from controllers.cost import LeaderTerm, aligned_references, coupling_pattern, stack_theta
 from controllers.qp import CondensedQP, Solution
 from controllers.settings import DRHCSettings
 from controllers.terminal import lyapunov_terminal_penalty
@@ -108,7 +108,7 @@ class DRHCController:
             problem = self._problems[pattern, samples] = self._build(pattern, samples)
         refs = aligned_references(obs, pattern, st.tail, spec.horizon_steps, self._free_step)
         slots = [t.slot for t in pattern]
-        theta = problem.theta(
+        theta = stack_theta(
             x0,
             xc,
             refs,

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.cost import CostBlock, LeaderTerm, cost_blocks, stack_theta
+from controllers.cost import CostBlock, LeaderTerm, cost_blocks
 from controllers.qp import Solution
 from drhc_env.models import VehicleModel
 from drhc_env.models.integrate import rk4_step
@@ -453,18 +453,6 @@ class NonlinearProblem(ShootingNLP):
         raise ValueError(f"unknown cost block {blk.kind!r}")  # pragma: no cover
 
     # -- interface shared with CondensedQP ------------------------------------------------
-    def theta(
-        self,
-        x0: np.ndarray,
-        xc: np.ndarray,
-        refs: np.ndarray,
-        offsets: np.ndarray,
-        leader_xc: np.ndarray,
-        y0: np.ndarray,
-    ) -> np.ndarray:
-        """θ for this step (see :func:`controllers.cost.stack_theta`)."""
-        return stack_theta(x0, xc, refs, offsets, leader_xc, y0)
-
     def solve(
         self,
         theta: np.ndarray,

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.cost import CostBlock, LeaderTerm, cost_blocks, stack_theta
+from controllers.cost import CostBlock, LeaderTerm, cost_blocks
 from drhc_env.models import LTIModel
 from drhc_env.spec import AgentSpec
 
@@ -264,18 +264,6 @@ class CondensedQP:
         else:  # pragma: no cover - cost_blocks only produces the kinds above
             raise ValueError(f"unknown cost block {blk.kind!r}")
         return a, b
-
-    def theta(
-        self,
-        x0: np.ndarray,
-        xc: np.ndarray,
-        refs: np.ndarray,
-        offsets: np.ndarray,
-        leader_xc: np.ndarray,
-        y0: np.ndarray,
-    ) -> np.ndarray:
-        """θ for this step (see :func:`controllers.cost.stack_theta`)."""
-        return stack_theta(x0, xc, refs, offsets, leader_xc, y0)
 
     def feasible(self, z: np.ndarray, theta: np.ndarray, tol: float = 1e-9) -> bool:
         """Whether z satisfies the input boxes and the true speed bound ‖v‖ ≤ v_max."""

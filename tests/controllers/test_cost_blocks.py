@@ -9,7 +9,13 @@ import pytest
 from scipy.linalg import expm
 
 import drhc_env
-from controllers.cost import LeaderTerm, aligned_references, cost_blocks, coupling_pattern
+from controllers.cost import (
+    LeaderTerm,
+    aligned_references,
+    cost_blocks,
+    coupling_pattern,
+    stack_theta,
+)
 from controllers.qp import CondensedQP
 
 
@@ -234,7 +240,7 @@ def test_condensed_qp_matches_hand_least_squares(tiny):
     assert coupling_pattern(obs, "estimate", 3, 64) == pattern
     refs = np.full((1, 4, 4), np.nan)
     refs[0, :2] = plan[2:4]  # known part of the aligned plan (h = 0, 1)
-    theta = qp.theta(x0, xc, refs, r[None], lxc[None], plan[-1][None])
+    theta = stack_theta(x0, xc, refs, r[None], lxc[None], plan[-1][None])
     # The package's own alignment gives the same references.
     np.testing.assert_array_equal(
         np.nan_to_num(aligned_references(obs, pattern, "estimate", 3, lambda y: y)),

@@ -10,7 +10,7 @@ import pytest
 from scipy.optimize import minimize
 
 from controllers import nlp
-from controllers.cost import LeaderTerm, aligned_references, coupling_pattern
+from controllers.cost import LeaderTerm, aligned_references, coupling_pattern, stack_theta
 from controllers.drhc import DRHCController
 from controllers.qp import CondensedQP
 from controllers.settings import DRHCSettings
@@ -169,9 +169,8 @@ def test_nlp_cost_equals_the_condensed_qp_on_an_lti_model():
     assert [t.tail for t in pattern] == [3, 3]
     qp = CondensedQP(spec, free, ctrl.P, pattern)
     prob = nlp.NonlinearProblem(spec, free, ctrl.P, pattern, DRHCSettings())
-    th_qp, th_nlp = qp.theta(*parts), prob.theta(*parts)
-    np.testing.assert_array_equal(th_qp, th_nlp)  # same θ layout
-    a, b = qp.solve(th_qp, parts[0]), prob.solve(th_nlp, parts[0])
+    theta = stack_theta(*parts)  # one θ layout: both back-ends read the same vector
+    a, b = qp.solve(theta, parts[0]), prob.solve(theta, parts[0])
     assert a.success and b.success
     np.testing.assert_allclose(b.u, a.u, atol=1e-6)
     np.testing.assert_allclose(b.x, a.x, atol=1e-6)
@@ -187,7 +186,7 @@ def test_ipopt_and_sqpmethod_find_the_same_solution():
         prob = nlp.NonlinearProblem(
             spec, spec.model, ctrl.P, pattern, DRHCSettings(nlp_solver=name)
         )
-        sols[name] = prob.solve(prob.theta(*parts), parts[0])
+        sols[name] = prob.solve(stack_theta(*parts), parts[0])
         assert sols[name].success, prob.last_stats
         assert prob.rescues == 0
     np.testing.assert_allclose(sols["ipopt"].u, sols["sqpmethod"].u, atol=1e-4)
@@ -202,8 +201,8 @@ def test_speed_bound_is_imposed_when_finite():
     prob = nlp.NonlinearProblem(spec, model, spec.P, (), DRHCSettings())
     empty = np.zeros((0, model.n))
     o = obs["vehicle_1"]
-    sol = prob.solve(prob.theta(o["state"], o["target"], np.zeros((0, 11, 6)), empty, empty, empty),
-                     o["state"])  # fmt: skip
+    theta = stack_theta(o["state"], o["target"], np.zeros((0, 11, 6)), empty, empty, empty)
+    sol = prob.solve(theta, o["state"])
     assert sol.success
     speed = np.linalg.norm(model.planar_velocity(sol.x), axis=-1)
     assert speed.max() <= vmax + 1e-6
@@ -220,7 +219,7 @@ def test_failed_solve_returns_unsuccessful_solution_or_is_rescued(monkeypatch):
     for rescue in (False, True):
         monkeypatch.setattr(nlp, "SQP_RESCUE", rescue)
         prob = nlp.NonlinearProblem(spec, spec.model, spec.P, (), DRHCSettings())
-        th = prob.theta(o["state"], o["target"], np.zeros((0, 11, 6)), empty, empty, empty)
+        th = stack_theta(o["state"], o["target"], np.zeros((0, 11, 6)), empty, empty, empty)
         sol = prob.solve(th, o["state"])  # never raises
         if rescue:
             assert sol.success and prob.rescues == 1
