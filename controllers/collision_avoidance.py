@@ -216,11 +216,12 @@ class CollisionAvoidance(TubeDRHC):
                 offsets[slot] = 0.0
                 offsets[slot, pos] = direction * rho  # eq. 5.35 along the relative position
                 self.conflicts += 1
-        if self.avoid.separation and self._backend == "qp":
+        if self.avoid.separation and self._backend == "qp" and others:
+            own_states = self._own_states(x0)  # once per step, not once per neighbour
             for slot in others:
                 d = max(round(float(ages[slot])), 1)
                 hs, normals, rhs = self._half_planes(obs, slot, d, own_ahead)
-                slack = rhs - np.einsum("hn,hn->h", normals, self._own_states(x0)[hs - 1])
+                slack = rhs - np.einsum("hn,hn->h", normals, own_states[hs - 1])
                 if np.max(slack) > -self.avoid.activation:
                     rows.append((hs, normals, rhs))
         self._rows = None
@@ -309,8 +310,6 @@ class CollisionAvoidance(TubeDRHC):
     def _solve(self, problem: Any, theta: np.ndarray, x0: np.ndarray) -> Solution:
         if self._rows is None:
             return super()._solve(problem, theta, x0)
-        spec = self._spec
-        assert spec is not None
         hs, normals, rhs = self._rows
         a_u, b = separation_rows(problem, x0, hs, normals, rhs)
         sol, slack = solve_separated(problem, theta, x0, self._own_box, a_u, b)

@@ -127,17 +127,21 @@ class DRHCController:
         u0 = np.clip(sol.u[0], spec.model.u_min, spec.model.u_max)
         return {"u": u0, "plan": sol.x}
 
-    def faulty_leaders(self, obs: Mapping[str, np.ndarray]) -> np.ndarray | None:
-        """V_F^i over the leader slots (§4.1), or ``None`` when nothing tells which are faulty.
+    def fault_source(self, obs: Mapping[str, np.ndarray]) -> np.ndarray | None:
+        """Faulty-or-not of [own device, leader slots] the controller switches on, or ``None``.
 
-        From the vehicle's own diagnosis (``diagnosed_faults``), or from the ground truth
+        The vehicle's own diagnosis (``diagnosed_faults``, Ch. 3); the ground truth
         (``fault_flags``) with ``oracle_diagnosis``; ``None`` without a diagnoser.
         """
         if self.settings.oracle_diagnosis:
-            out: np.ndarray = np.asarray(obs["fault_flags"])[1:] > 0.5
-            return out
+            return np.asarray(obs["fault_flags"])
         flags = obs.get("diagnosed_faults")
-        return None if flags is None else np.asarray(flags)[1:] > 0.5
+        return None if flags is None else np.asarray(flags)
+
+    def faulty_leaders(self, obs: Mapping[str, np.ndarray]) -> np.ndarray | None:
+        """V_F^i over the leader slots (§4.1), or ``None`` when nothing tells which are faulty."""
+        flags = self.fault_source(obs)
+        return None if flags is None else flags[1:] > 0.5
 
     def counters(self) -> dict[str, float]:
         """Per-episode counters reported by the runner."""

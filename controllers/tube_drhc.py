@@ -125,12 +125,11 @@ class TubeDRHC(DRHCController):
     def fault_view(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Faulty-or-not of [own device, leader slots] that Alg. 5.3 acts on.
 
-        The vehicle's own diagnosis (``diagnosed_faults``, Ch. 3) when it has a diagnoser and
-        ``oracle_diagnosis`` is off; otherwise the ground-truth ``fault_flags``.
+        :meth:`fault_source` (own diagnosis, or ground truth with ``oracle_diagnosis``); the
+        ground-truth ``fault_flags`` when the scenario runs no diagnoser.
         """
-        if not self.settings.oracle_diagnosis and "diagnosed_faults" in obs:
-            return np.asarray(obs["diagnosed_faults"])
-        return np.asarray(obs["fault_flags"])
+        flags = self.fault_source(obs)
+        return np.asarray(obs["fault_flags"]) if flags is None else flags
 
     def leader_tubes(self, obs: Mapping[str, np.ndarray]) -> dict[int, np.ndarray]:
         """α^j tables (N + 1, p) per leader slot that gets a tube (delayed or faulty)."""

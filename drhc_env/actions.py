@@ -67,7 +67,7 @@ class ActionReader:
         parsed = self._stacked(acts) if len(live) == len(self.agents) else None
         if parsed is None:
             parsed = self._one_by_one(live, acts, u_prev, plans_prev)
-        self._check_finite(*parsed)
+        self._check_finite(parsed[0], parsed[1])
         return parsed
 
     def _stacked(self, acts: list[Any]) -> Parsed | None:
@@ -120,9 +120,7 @@ class ActionReader:
         alloc = np.array(alloc_list) if alloc_list else self.no_alloc
         return u, plans, alloc, rows
 
-    def _check_finite(
-        self, u: np.ndarray, plans: np.ndarray | None, alloc: np.ndarray, rows: list[int]
-    ) -> None:
+    def _check_finite(self, u: np.ndarray, plans: np.ndarray | None) -> None:
         """One finiteness check of u and plans; name the culprit only when it fails.
 
         Non-finite shares are not an error: the env projects them (eq. 7.40 split) and counts it.
@@ -132,13 +130,12 @@ class ActionReader:
             total += _total(plans, None)
         if math.isfinite(total):  # non-finite if any term is (or if the sum overflows)
             return
-        every = list(range(len(self.agents)))
-        for field, arr, owners in (("u", u, every), ("plan", plans, every)):
+        for field, arr in (("u", u), ("plan", plans)):
             if arr is None or arr.size == 0:
                 continue
             bad = np.flatnonzero(~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1))
             if bad.size:
-                agent = self.agents[owners[int(bad[0])]]
+                agent = self.agents[int(bad[0])]
                 raise ValueError(
                     f"action '{field}' of {agent}: contains NaN or inf: {arr[bad[0]].tolist()}"
                 )

@@ -230,7 +230,7 @@ def _print_throughput(res: dict[str, Any], console: Console) -> None:
     if six is None:
         console.print("mpe2 is not installed (pip install mpe2): no reference ratio.")
     else:
-        verdict = "met" if six >= PERF_TARGET_RATIO else "NOT met"
+        verdict = "met" if res["target_met"] else "NOT met"
         console.print(
             f"crossing_6 vs MPE2: {six:.1f}× (target ≥ {PERF_TARGET_RATIO:g}×: {verdict})"
         )

@@ -58,9 +58,12 @@ def parse_settings(items: Sequence[str], controllers: Sequence[str]) -> dict[str
     ``key=value`` goes to every controller; ``name.key=value`` only to controller ``name``.
 
     Raises:
-        ValueError: for an item without ``=``, a key that is not an identifier, or a prefix
-            that names none of the requested controllers.
+        ValueError: for a controller given more than once, an item without ``=``, a key that
+            is not an identifier, or a prefix that names none of the requested controllers.
     """
+    twice = sorted({c for c in controllers if list(controllers).count(c) > 1})
+    if twice:
+        raise ValueError(f"controller(s) {twice} given more than once with -c")
     common: dict[str, Any] = {}
     scoped: dict[str, dict[str, Any]] = {c: {} for c in controllers}
     for item in items:
@@ -263,14 +266,11 @@ def metrics_table(runs: Sequence[Run]) -> Table:
 def cmd_run(args: argparse.Namespace, console: Console) -> int:
     """``drhc-bench run SCENARIO -c CONTROLLER [-c CONTROLLER ...]``: closed-loop episode(s)."""
     names: list[str] = list(args.controllers)
-    twice = sorted({n for n in names if names.count(n) > 1})
-    if twice:
-        raise ValueError(f"controller(s) {twice} given more than once with -c")
+    settings = parse_settings(args.settings, names)
     check_allocator(args.allocator)
-    plot = _check_output(args.plot, "--plot", _figure_formats())
+    plot = check_figure_output(args.plot, "--plot")
     gif = _check_output(args.gif, "--gif", ["gif"])
     cfg = load_scenario(args.scenario, **scenario_overrides(args))
-    settings = parse_settings(args.settings, names)
     check_controllers(settings)
 
     if args.json:
@@ -295,6 +295,11 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
         console.print(metrics_table(runs))
     _write_figures(runs, plot, gif, None if args.json else Console(stderr=True))
     return 0
+
+
+def check_figure_output(path: str | None, option: str) -> Path | None:
+    """:func:`_check_output` for a matplotlib figure (imports matplotlib only when asked)."""
+    return None if path is None else _check_output(path, option, _figure_formats())
 
 
 def _figure_formats() -> list[str]:

@@ -26,6 +26,7 @@ from drhc_env.cli_args import add_controllers_option, add_scenario_overrides, ad
 from drhc_env.cli_run import (
     _check_output,
     check_controllers,
+    check_figure_output,
     jsonable,
     parse_settings,
     scenario_overrides,
@@ -141,11 +142,7 @@ def cmd_sweep(args: argparse.Namespace, console: Console) -> int:
     settings = parse_settings(args.settings, args.controllers)
     check_controllers(settings)
     csv_path = _check_output(args.csv, "--csv", ["csv"])
-    plot_path = None
-    if args.plot is not None:
-        from drhc_env.cli_run import _figure_formats
-
-        plot_path = _check_output(args.plot, "--plot", _figure_formats())
+    plot_path = check_figure_output(args.plot, "--plot")
     cfg = load_scenario(args.scenario)
     err = Console(stderr=True)
     total = len(delays) * len(args.controllers) * len(seeds)

@@ -166,7 +166,7 @@ def _draw_trajectories(
 
 def _draw_tubes(ax: Axes, result: EpisodeResult, p: np.ndarray, colours: list[Any]) -> None:
     """Ch. 5 tubes: the box |ξ − ξ_i| < α_i its neighbours predicted, about every 2 s."""
-    tubes = getattr(result, "tubes", None)
+    tubes = result.tubes
     if tubes is None or not np.any(tubes > 0):
         return
     from matplotlib.patches import Rectangle

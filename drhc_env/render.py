@@ -231,7 +231,7 @@ class FleetRenderer:
 
     def _draw_tubes(self, xy: np.ndarray, finite: np.ndarray) -> None:
         """Boxes |ξ − ξ^i| ≤ α^i per position axis (eq. 5.8) from ``env.tube_overlay``."""
-        alpha = getattr(self.env, "tube_overlay", None)
+        alpha = self.env.tube_overlay
         if alpha is None:
             self._tubes.set_verts([])
             return

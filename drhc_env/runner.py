@@ -214,11 +214,8 @@ def rollout(
     assert env.log is not None
     log = env.log
     extra: dict[str, float] = {}
-    for c in ctrls.values():
-        for key, value in getattr(c, "counters", dict)().items():
-            extra[key] = extra.get(key, 0.0) + value
-    for al in allocs.values():
-        for key, value in getattr(al, "counters", dict)().items():
+    for plugin in (*ctrls.values(), *allocs.values()):
+        for key, value in getattr(plugin, "counters", dict)().items():
             extra[key] = extra.get(key, 0.0) + value
     alloc_names = {getattr(al, "name", type(al).__name__) for al in allocs.values()}
     names = (

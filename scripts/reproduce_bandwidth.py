@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
 import os
 import time
 from pathlib import Path
@@ -81,7 +82,12 @@ def episode(seed: int, allocator: str, args: argparse.Namespace) -> dict[str, An
     coop = per_vehicle_cooperation(res, env)
     arcs = env.graph.arc_array()
     v3 = [int(np.flatnonzero((arcs[:, 1] == 2) & (arcs[:, 0] == f))[0]) for f in (0, 1)]
-    sigma = np.array(v3_sigma) if v3_sigma else np.full((len(coop), 2), 4)
+    if v3_sigma:
+        sigma = np.array(v3_sigma)
+    else:  # the equal split of eq. 7.40: B/N_f each, d = ⌈K/((B/N_f) δ)⌉ on both channels
+        spec = env.agent_spec("vehicle_3")
+        share = spec.bandwidth / len(spec.followers)
+        sigma = np.full((len(coop), 2), math.ceil(spec.packet_bytes / (share * env.dt) - 1e-9))
     return {
         "result": res,
         "coop": coop,

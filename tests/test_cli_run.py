@@ -377,3 +377,16 @@ def test_run_help_documents_the_options(capsys: pytest.CaptureFixture[str]) -> N
     for option in ("--delay", "--fault", "--allocator", "--seed", "--duration", "--set",
                    "--json", "--plot", "--gif", "REPLACE"):  # fmt: skip
         assert option in out
+
+
+def test_run_without_figures_does_not_import_matplotlib() -> None:
+    code = (
+        "import sys, contextlib, io\n"
+        "from drhc_env.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    rc = main(['run', 'formation_lti_3', '-c', 'noncooperative', '--duration', '0.5',"
+        " '--json'])\n"
+        "print(rc, 'matplotlib' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["0", "False"]

@@ -105,9 +105,11 @@ def test_delay_sweep_rows_and_process_pool_match_serial() -> None:
 
 
 def test_run_job_enlarges_the_history_for_long_delays() -> None:
-    (job,) = sweep_jobs("bandwidth_3", ["noncooperative"], [20], [0], {"duration": 3.0})
-    row = run_job(job)  # bandwidth_3 keeps 16 steps of history; 20 must still work
-    assert row["delay"] == 20 and row["scenario"] == "bandwidth_3"
+    # bandwidth_3 keeps 16 steps of history (δ = 1 s); plans 20 steps old must still arrive.
+    (job,) = sweep_jobs("bandwidth_3", ["noncooperative"], [20], [0], {"duration": 25.0})
+    row = run_job(job)
+    assert row["scenario"] == "bandwidth_3"
+    assert row["message_age_mean"] == pytest.approx(20.0)
 
 
 def test_cli_sweep_json_csv_plot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -132,3 +134,10 @@ def test_cli_sweep_table_and_errors(capsys: pytest.CaptureFixture[str]) -> None:
     assert "unknown controller 'nope'" in capsys.readouterr().err
     assert main(["sweep", "formation_lti_3", "-c", "drhc", "--delays", "x"]) == 2
     assert "--delays 'x'" in capsys.readouterr().err
+
+
+def test_cli_sweep_rejects_a_controller_given_twice(capsys: pytest.CaptureFixture[str]) -> None:
+    # Twice the same controller would double its rows under one name and shrink its CI.
+    argv = ["sweep", "formation_lti_3", "-c", "noncooperative", "-c", "noncooperative"]
+    assert main([*argv, "--delays", "1", "--duration", "1"]) == 2
+    assert "['noncooperative'] given more than once" in capsys.readouterr().err

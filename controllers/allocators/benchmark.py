@@ -43,6 +43,8 @@ class _Loop:
         obs, _ = env.reset(seed=0)
         for a, al in self.allocs.items():
             al.reset(self.specs[a], 0)
+        # The controllers are not reset on purpose: reset() drops their built QPs, and this times
+        # the steady loop. For these LTI controllers the kept _prev only seeds the fallback.
         ctrls, allocs = self.ctrls, self.allocs
         cpu, wall = time.process_time(), time.perf_counter()
         steps = 0

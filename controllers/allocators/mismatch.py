@@ -116,7 +116,6 @@ class MismatchAllocator:
         self.reallocations = 0
         self.calls = 0
         if n_f == 0:
-            self._bound = None
             self._candidates = range(lo, lo + 1)
             return
         model = spec.model
@@ -130,15 +129,14 @@ class MismatchAllocator:
                 p = np.zeros((model.n, model.n))
         follower = FollowerModel(a, b, spec.Q, spec.R, spec.S, p, n_lead, dt, spec.horizon)
         delays = range(lo, max(hi, lo) + 1)
-        bound = MismatchBound(follower, delays)
-        mats = bound.matrices
         if st.propagation == "as_printed":
             with np.errstate(over="ignore", invalid="ignore"):
                 mats = printed_bound_matrices(follower, delays)
+        else:
+            mats = MismatchBound(follower, delays).matrices
         ok = [bool(np.all(np.abs(w) <= W_LIMIT)) for w in mats]  # (all, for "exact")
         last = len(ok) if all(ok) else max(ok.index(False), 1)
         self._candidates = range(lo, lo + last)
-        self._bound = bound
         self._w = mats[:last]
         self._w_flat = np.ascontiguousarray(self._w.reshape(last, -1).T)  # (n², len(σ))
         # The budget must admit every follower at the largest delay offered.

@@ -91,6 +91,7 @@ class FaultSchedule:
         self.events = tuple(events)
         self._healthy = self._status(())
         self._memo: dict[tuple[int, ...], DeviceStatus] = {(): self._healthy}
+        self._last_t, self._last = float("nan"), self._healthy  # (NaN never equals a time)
 
     def _status(self, active: tuple[FaultEvent, ...]) -> DeviceStatus:
         n = self.n_vehicles
@@ -112,9 +113,12 @@ class FaultSchedule:
         """Device status at time ``t`` (s)."""
         if not self.events:
             return self._healthy
+        if t == self._last_t:  # several callers ask for the same step
+            return self._last
         # The same set of active faults gives the same (read-only) status object.
         key = tuple(k for k, e in enumerate(self.events) if e.active(t))
         out = self._memo.get(key)
         if out is None:
             out = self._memo[key] = self._status(tuple(self.events[k] for k in key))
+        self._last_t, self._last = t, out
         return out

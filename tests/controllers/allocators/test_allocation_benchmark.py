@@ -13,6 +13,5 @@ def test_quick_benchmark_reports_both_channels():
         r = out[key]
         assert r["step_cpu_ms_without_allocator"] > 0 and r["step_cpu_ms_with_mismatch"] > 0
         assert r["ratio_cpu"] > 0 and r["ratio_wall"] > 0
-    assert out["target_ratio"] == 1.10
     names = {ep.name for ep in entry_points(group="drhc_env.benchmarks")}
     assert "allocation" in names
