@@ -6,13 +6,22 @@ A_l = {i : μ_i + (l_i − z_i) > 0}, A_u = {i : μ_i + (u_i − z_i) < 0}; the 
 H_FF z_F = −(c_F + H_FA z_A). It stops when the sets repeat, and the result is accepted only if
 it satisfies the KKT conditions (bounds, μ_F = 0, μ ≥ 0 on lower, μ ≤ 0 on upper bounds) to a
 tolerance — so an accepted answer is the optimum; otherwise ``None`` (the caller falls back to
-DAQP). It is used for the tube controllers' per-step input box (eq. 5.31f), where a CasADi conic
-call costs milliseconds of overhead and this costs a few small linear solves.
+DAQP).
+
+:class:`BoxQP` is the form the condensed QPs use for the tube controllers' per-step input box
+(eq. 5.31f), one H solved every step: from H⁻¹ and the unconstrained minimizer z* = −H⁻¹c each
+iteration solves only an |A|×|A| system in the active set, and it starts from the previous
+solve's active sets, which settles most steps in one iteration. On tube_lti_6's problems (62–92
+variables) a solve takes ~25 µs; a CasADi conic call costs milliseconds of overhead.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.lapack import dposv
+
+BoxSets = tuple[np.ndarray, np.ndarray]
+"""The active sets (at lower bound, at upper bound) of a box-QP solution, as boolean masks."""
 
 
 def solve_box_qp(
@@ -23,7 +32,6 @@ def solve_box_qp(
     start: np.ndarray,
     max_iter: int = 30,
     tol: float = 1e-8,
-    hinv: np.ndarray | None = None,
 ) -> np.ndarray | None:
     """The minimizer, or ``None`` if the active-set iteration did not reach a KKT point.
 
@@ -35,12 +43,7 @@ def solve_box_qp(
         start: A start point (e.g. the unconstrained minimizer, n,).
         max_iter: Active-set updates before giving up.
         tol: KKT tolerance (scaled by the problem's magnitude).
-        hinv: H⁻¹, if known (then ``start`` must be the unconstrained minimizer −H⁻¹c): each
-            iteration solves only an |A|×|A| system, z = z* + H⁻¹_{:,A} ν with
-            (H⁻¹)_AA ν = b_A − z*_A, ν the bound multipliers.
     """
-    if hinv is not None:
-        return _solve_dual(h, c, lower, upper, start, hinv, max_iter, tol)
     z = np.clip(start, lower, upper)
     mu = np.zeros_like(z)
     prev: tuple[bytes, bytes] | None = None
@@ -65,41 +68,95 @@ def solve_box_qp(
     return z if _is_kkt_point(h, c, lower, upper, z, at_l, at_u, tol) else None
 
 
-def _solve_dual(
-    h: np.ndarray,
-    c: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    z_star: np.ndarray,
-    hinv: np.ndarray,
-    max_iter: int,
-    tol: float,
-) -> np.ndarray | None:
-    """The same active-set iteration through H⁻¹ (small systems in the active set only)."""
-    z = z_star.copy()
-    mu = np.zeros_like(z)
-    prev: tuple[bytes, bytes] | None = None
-    at_l = at_u = np.zeros(len(z), dtype=bool)
-    for _ in range(max_iter):
-        at_l = mu + (lower - z) > 0
-        at_u = (mu + (upper - z) < 0) & ~at_l
-        key = (at_l.tobytes(), at_u.tobytes())
-        if key == prev:  # the sets repeat: z and μ are already those of this active set
-            break
-        prev = key
-        act = np.flatnonzero(at_l | at_u)
-        z = z_star.copy()
-        mu = np.zeros_like(z)
-        if len(act):
-            target = np.where(at_l[act], lower[act], upper[act])
-            try:
-                nu = np.linalg.solve(hinv[np.ix_(act, act)], target - z_star[act])
-            except np.linalg.LinAlgError:
+class BoxQP:
+    """min ½ z′Hz + c′z s.t. l ≤ z ≤ u for one fixed H, solved from the unconstrained z* = −H⁻¹c.
+
+    For active sets A (at lower or upper bound), z = z* + (H⁻¹)_{:,A} ν with
+    (H⁻¹)_AA ν = b_A − z*_A, so the gradient Hz + c = e_A ν: ν are the bound multipliers and
+    the gradient on the free variables vanishes. The sets are updated from (z, ν) until they
+    repeat, which is exactly the KKT sign and bound conditions. What rounding leaves of the
+    free gradient, (H H⁻¹ − I)_{F,A} ν, is bounded by ``inverse_error`` · Σ|ν|; when that bound
+    does not certify the answer, the free gradient H(z − z*) is computed and checked.
+
+    Args:
+        h: H (n×n), symmetric positive definite.
+    """
+
+    def __init__(self, h: np.ndarray) -> None:
+        self.h = h
+        self.hinv = np.linalg.inv(h)
+        self.scale = float(np.abs(h).max(initial=0.0))
+        self.inverse_error = float(np.abs(h @ self.hinv - np.eye(len(h))).max(initial=0.0))
+        self.sets: BoxSets | None = None  # the last solve's active sets: the next warm start
+
+    def solve(
+        self,
+        z_star: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        max_iter: int = 30,
+        tol: float = 1e-8,
+    ) -> np.ndarray | None:
+        """The minimizer, or ``None`` if the iteration did not settle on a certified optimum.
+
+        Args:
+            z_star: The unconstrained minimizer −H⁻¹c (n,); the answer is optimal for this c.
+            lower: Lower bounds (n,).
+            upper: Upper bounds (n,), lower ≤ upper.
+            max_iter: Active-set updates before giving up (per start: the previous sets, then
+                the bounds z* violates).
+            tol: Tolerance on the free gradient, scaled by max|H| (1 + max|z*|).
+        """
+        found = None
+        if self.sets is not None:
+            found = self._iterate(z_star, lower, upper, self.sets, max_iter)
+        if found is None:
+            found = self._iterate(z_star, lower, upper, (z_star < lower, z_star > upper), max_iter)
+        if found is None:
+            return None
+        z, act, nu, sets = found
+        t = tol * (1.0 + self.scale * (1.0 + float(np.abs(z_star).max(initial=0.0))))
+        if self.inverse_error * float(np.abs(nu).sum()) > t:
+            grad = self.h @ (z - z_star)
+            grad[act] = 0.0
+            if float(np.abs(grad).max(initial=0.0)) > t:
                 return None
-            z += hinv[:, act] @ nu
-            z[act] = target
-            mu[act] = nu
-    return z if _is_kkt_point(h, c, lower, upper, z, at_l, at_u, tol) else None
+        self.sets = sets
+        return z
+
+    def _iterate(
+        self,
+        z_star: np.ndarray,
+        lower: np.ndarray,
+        upper: np.ndarray,
+        sets: BoxSets,
+        max_iter: int,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, BoxSets] | None:
+        """The primal-dual active-set iteration from ``sets``: (z, A, ν, sets) or ``None``."""
+        at_l, at_u = sets
+        n = len(z_star)
+        nu = np.zeros(0)
+        for _ in range(max_iter):
+            act = (at_l | at_u).nonzero()[0]
+            z = z_star.copy()
+            mu = np.zeros(n)
+            if len(act):
+                target = np.where(at_l[act], lower[act], upper[act])
+                rows = self.hinv[act]  # H⁻¹ is symmetric: its rows A are its columns A
+                # (H⁻¹)_AA is positive definite (a principal block of one): Cholesky through
+                # LAPACK directly, ~5x less call overhead than np.linalg.solve at these sizes.
+                _, nu, info = dposv(rows[:, act], target - z_star[act])
+                if info != 0:
+                    return None
+                z += nu @ rows
+                z[act] = target
+                mu[act] = nu
+            new_l = mu + (lower - z) > 0
+            new_u = (mu + (upper - z) < 0) & ~new_l
+            if new_l.tobytes() == at_l.tobytes() and new_u.tobytes() == at_u.tobytes():
+                return z, act, nu, (at_l, at_u)
+            at_l, at_u = new_l, new_u
+        return None
 
 
 def _is_kkt_point(

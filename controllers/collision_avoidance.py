@@ -192,10 +192,10 @@ class CollisionAvoidance(TubeDRHC):
             horizon = min(nh, nh + 1 - d)  # samples of the plan at t_k + h δ, h < horizon
             if horizon > 0:
                 others[slot] = (plan[d : d + horizon], tab[d : d + horizon])
-        self._track_tubes(obs, tubes)
+        self._track_tubes(obs, tubes, self._radii_by_leader(obs, tubes))
         mu, ok = self.choose_mu(own, [(p, a) for p, a in others.values()])
         self.deadlocks += int(not ok)
-        self.mu = mu
+        self.set_mu(mu)
         self.reduced_steps += int(np.any(mu < self.mu0))
         self._own_box = self.manoeuvrability_box()
         self.constrained_steps += int(self._own_box is not None)

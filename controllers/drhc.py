@@ -14,6 +14,7 @@ their leaders' plans (:class:`~controllers.settings.DRHCSettings`):
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -36,6 +37,13 @@ class DRHCController:
     On a solver failure it never crashes: it applies the previous plan shifted by one step with
     the terminal controller appended (the feasible candidate of Theorem 6.1, eq. 6.8a) and counts
     the failure in :attr:`solver_failures`.
+
+    Attributes:
+        solver_failures: Failed solves since the last reset (each replaced by the fallback).
+        solves: Problems solved since the last reset.
+        constrained_solves: Solves whose unconstrained optimum was infeasible.
+        build_seconds: Wall time spent building problems since the last reset (each coupling
+            pattern is built the first time it is seen, inside :meth:`act`).
     """
 
     name: ClassVar[str] = "delayed_drhc"
@@ -48,6 +56,7 @@ class DRHCController:
         self.solver_failures = 0
         self.solves = 0
         self.constrained_solves = 0
+        self.build_seconds = 0.0
         self._spec: AgentSpec | None = None
 
     # -- protocol -------------------------------------------------------------------------
@@ -87,6 +96,7 @@ class DRHCController:
         self._problems: dict[tuple[tuple[LeaderTerm, ...], int], Any] = {}  # (pattern, x^c rows)
         self._prev: Solution | None = None
         self.solver_failures = self.solves = self.constrained_solves = 0
+        self.build_seconds = 0.0
 
     def act(self, obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Solve P_D^i(t_k) for this observation; return u and the plan to broadcast."""
@@ -105,7 +115,9 @@ class DRHCController:
         samples = spec.horizon_steps + 1 if xc.ndim == 2 else 1
         problem = self._problems.get((pattern, samples))
         if problem is None:
+            t0 = time.perf_counter()
             problem = self._problems[pattern, samples] = self._build(pattern, samples)
+            self.build_seconds += time.perf_counter() - t0
         refs = aligned_references(obs, pattern, st.tail, spec.horizon_steps, self._free_step)
         slots = [t.slot for t in pattern]
         theta = stack_theta(

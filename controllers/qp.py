@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from controllers.boxqp import BoxQP
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks
 from drhc_env.models import LTIModel
 from drhc_env.spec import AgentSpec
@@ -54,21 +55,30 @@ def satisfies_bounds(qp: Any, z: np.ndarray, theta: np.ndarray, tol: float = 1e-
     ``qp`` provides ``lbz``, ``ubz``, ``vmax``, ``_speed_bounded`` and the velocity maps
     ``_vel_z``, ``_vel_t`` (velocity at every predicted sample = vel_z z + vel_t θ).
     """
-    if np.any(z < qp.lbz - tol) or np.any(z > qp.ubz + tol):
+    if (z < qp.lbz - tol).any() or (z > qp.ubz + tol).any():
         return False
-    if not qp._speed_bounded:
-        return True
-    v = (qp._vel_z @ z + qp._vel_t @ theta).reshape(-1, 2)
-    return bool(np.all(np.einsum("ij,ij->i", v, v) <= qp.vmax**2 * (1 + 1e-9)))
+    return not qp._speed_bounded or within_speed(qp, z, qp._vel_t @ theta)
 
 
-def solve_constrained(qp: Any, theta: np.ndarray, name: str) -> tuple[np.ndarray, bool]:
+def within_speed(qp: Any, z: np.ndarray, vel_theta: np.ndarray) -> bool:
+    """Whether every predicted planar speed of z is ≤ v_max (``vel_theta`` = vel_t θ)."""
+    v = (qp._vel_z @ z + vel_theta).reshape(-1, 2)
+    return bool((np.einsum("ij,ij->i", v, v) <= qp.vmax**2 * (1 + 1e-9)).all())
+
+
+def solve_constrained(
+    qp: Any,
+    theta: np.ndarray,
+    name: str,
+    bounds: tuple[np.ndarray, np.ndarray] | None = None,
+) -> tuple[np.ndarray, bool]:
     """Solve the constrained QP of a condensed problem ``qp`` with DAQP, warm-started.
 
     ``qp`` provides the Hessian ``_h``, gradient map ``_g`` (gradient = H z + G θ), the boxes
-    ``lbz``/``ubz``, the speed polygon ``_c_z``, ``_c_t``, ``_poly_rhs`` (if ``_speed_bounded``)
-    and the slots ``_solver`` and ``_warm``. DAQP (dense active set) is as fast as qpOASES on
-    these problems and prints nothing. Never raises: a failure returns ``(NaN…, False)``.
+    ``lbz``/``ubz`` (or ``bounds`` instead), the speed polygon ``_c_z``, ``_c_t``,
+    ``_poly_rhs`` (if ``_speed_bounded``) and the slots ``_solver`` and ``_warm``. DAQP (dense
+    active set) is as fast as qpOASES on these problems and prints nothing. Never raises: a
+    failure returns ``(NaN…, False)``.
     """
     import casadi as ca
 
@@ -77,7 +87,8 @@ def solve_constrained(qp: Any, theta: np.ndarray, name: str) -> tuple[np.ndarray
         if qp._speed_bounded:
             struct["a"] = ca.DM(qp._c_z).sparsity()
         qp._solver = ca.conic(name, "daqp", struct, {"error_on_fail": False})
-    args: dict[str, Any] = {"h": qp._h, "g": qp._g @ theta, "lbx": qp.lbz, "ubx": qp.ubz}
+    lbz, ubz = (qp.lbz, qp.ubz) if bounds is None else bounds
+    args: dict[str, Any] = {"h": qp._h, "g": qp._g @ theta, "lbx": lbz, "ubx": ubz}
     if qp._speed_bounded:
         args.update(
             a=qp._c_z,
@@ -91,7 +102,7 @@ def solve_constrained(qp: Any, theta: np.ndarray, name: str) -> tuple[np.ndarray
         ok = bool(qp._solver.stats().get("success", False))
     except RuntimeError:
         qp._warm = None
-        return np.full(len(qp.lbz), np.nan), False
+        return np.full(len(lbz), np.nan), False
     z = np.asarray(sol["x"]).ravel()
     ok = ok and bool(np.all(np.isfinite(z)))
     if ok:
@@ -278,51 +289,61 @@ class CondensedQP:
         """Solve for θ; the unconstrained optimum is used whenever it is feasible.
 
         Args:
-            theta: Parameters from :meth:`theta`.
+            theta: Parameters (:func:`~controllers.cost.stack_theta`).
             x0: Own state (n,).
             own_box: Optional per-step bounds (lower, upper), each (N, m), intersected with U
                 on the own inputs for this solve only (e.g. the input-variation bound of eq.
                 5.31f); ``None`` leaves the problem as built.
         """
-        if own_box is not None:
-            saved = self.lbz, self.ubz
-            self.lbz, self.ubz = self.lbz.copy(), self.ubz.copy()
-            k = self.nh * self.m
-            self.lbz[:k] = np.maximum(self.lbz[:k], np.asarray(own_box[0]).ravel())
-            self.ubz[:k] = np.minimum(self.ubz[:k], np.asarray(own_box[1]).ravel())
-            self._box_first = True
-            try:
-                return self.solve(theta, x0)
-            finally:
-                self.lbz, self.ubz = saved
-                self._box_first = False
         z = self._k @ theta
-        constrained = not self.feasible(z, theta)
+        bounds = (self.lbz, self.ubz) if own_box is None else self.narrowed_bounds(own_box)
+        vel_theta = self._vel_t @ theta if self._speed_bounded else None
+        lbz, ubz = bounds
+        constrained = bool((z < lbz - 1e-9).any() or (z > ubz + 1e-9).any()) or (
+            vel_theta is not None and not within_speed(self, z, vel_theta)
+        )
         success = True
         if constrained:
-            z, success = self._solve_constrained(theta)
+            box_z = None if own_box is None else self._solve_box(z, bounds, vel_theta)
+            if box_z is not None:
+                z = box_z
+            else:
+                z, success = solve_constrained(self, theta, "drhc_qp", bounds)
         nh, m = self.nh, self.m
         u = z[: nh * m].reshape(nh, m)
         x = np.einsum("hij,j->hi", self._phi, x0) + self._gamma @ z[: nh * m]
         return Solution(u, x, success, constrained)
 
-    _box_first = False
-    _hinv: np.ndarray | None = None
+    def narrowed_bounds(
+        self, own_box: tuple[np.ndarray, np.ndarray]
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """(lbz, ubz) with the own inputs' bounds intersected with ``own_box`` (each (N, m))."""
+        k = self.nh * self.m
+        lbz, ubz = self.lbz.copy(), self.ubz.copy()
+        np.maximum(lbz[:k], np.asarray(own_box[0]).ravel(), out=lbz[:k])
+        np.minimum(ubz[:k], np.asarray(own_box[1]).ravel(), out=ubz[:k])
+        return lbz, ubz
 
-    def _solve_constrained(self, theta: np.ndarray) -> tuple[np.ndarray, bool]:
-        if self._box_first and self._speed_bounded:
-            # With a per-solve input box (eq. 5.31f) the box is usually what binds: solve the
-            # box-only relaxation first; if it also meets the speed bound it is the optimum.
-            from controllers.boxqp import solve_box_qp
+    _box_qp: BoxQP | None = None
 
-            if self._hinv is None:
-                self._hinv = np.linalg.inv(self._h)
-            zb = solve_box_qp(
-                self._h, self._g @ theta, self.lbz, self.ubz, self._k @ theta, hinv=self._hinv
-            )
-            if zb is not None and self.feasible(zb, theta, tol=1e-7):
-                return zb, True
-        return solve_constrained(self, theta, "drhc_qp")
+    def _solve_box(
+        self,
+        z_star: np.ndarray,
+        bounds: tuple[np.ndarray, np.ndarray],
+        vel_theta: np.ndarray | None,
+    ) -> np.ndarray | None:
+        """The box-only relaxation's optimum if it also meets the speed bound, else ``None``.
+
+        With a per-solve input box (eq. 5.31f) the box is usually what binds, and the box QP
+        (:class:`~controllers.boxqp.BoxQP`, warm-started from this problem's last active sets)
+        costs a few small solves where DAQP costs milliseconds.
+        """
+        if self._box_qp is None:
+            self._box_qp = BoxQP(self._h)
+        z = self._box_qp.solve(z_star, *bounds)
+        if z is None or (vel_theta is not None and not within_speed(self, z, vel_theta)):
+            return None
+        return z
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

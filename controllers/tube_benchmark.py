@@ -2,9 +2,18 @@
 
 Run by ``drhc-bench perf`` (entry point ``drhc_env.benchmarks: tubes``).
 
-Both controllers run the same tube_lti_6 episode (vehicle 2 fails at 5 s, d = 8), interleaved and
-repeated; the figures are medians. The tube radii cost nothing online (Gramian/LMI once per
-process); the overhead is the manoeuvrability box (5.31f) making some QPs constrained.
+Both controllers run the same tube_lti_6 episode (vehicle 2 fails at 5 s, d = 8), interleaved
+and repeated; the figures are medians over the repeats. The tube radii cost nothing online
+(Gramian/LMI once per process, built before the timing); what costs is the manoeuvrability box
+(5.31f), which makes some QPs constrained, and the tube bookkeeping of the involved vehicles.
+
+Measured per episode:
+
+* ``controller_s``: the time in every ``act()`` call of the fleet — the online overhead the
+  target is about. It includes building each coupling pattern's QP the first time it is seen
+  (both controllers build the same problems);
+* ``build_s``: that build time alone, and ``controller_s_without_builds``;
+* ``episode_wall_s``: the whole closed loop (env, network and diagnosis included).
 """
 
 from __future__ import annotations
@@ -16,47 +25,55 @@ from typing import Any
 import numpy as np
 
 import drhc_env
+from drhc_env.controller import CONTROLLER_GROUP, registered
 
 TARGET_OVERHEAD = 0.20
+CONTROLLERS = ("delayed_drhc", "tube_drhc")
 
 
-def _episode(scenario: str, controller: str, duration: float | None) -> tuple[float, np.ndarray]:
+def _episode(scenario: str, controller: str, duration: float | None) -> dict[str, float]:
     kw: dict[str, Any] = {} if duration is None else {"duration": duration}
     env = drhc_env.parallel_env(scenario, **kw)
+    cls = registered(CONTROLLER_GROUP)[controller].load()
+    fleet = {a: cls() for a in env.possible_agents}
     t0 = time.perf_counter()
-    res = drhc_env.rollout(env, controller, seed=0)
-    return time.perf_counter() - t0, res.solve_ms[2:]
+    res = drhc_env.rollout(env, fleet, seed=0)
+    wall = time.perf_counter() - t0
+    ms = res.solve_ms[np.isfinite(res.solve_ms)]
+    build = sum(c.build_seconds for c in fleet.values())
+    return {
+        "episode_wall_s": wall,
+        "controller_s": float(ms.sum()) / 1e3,
+        "build_s": build,
+        "controller_s_without_builds": float(ms.sum()) / 1e3 - build,
+        "act_us_median": float(np.median(ms)) * 1e3,
+    }
 
 
 def tube_benchmark(
     quick: bool = False, progress: Callable[[str], None] | None = None
 ) -> dict[str, Any]:
-    """Median episode wall time and solve time of tube_drhc vs delayed_drhc, and the overhead."""
+    """Median per-episode times of tube_drhc and delayed_drhc, and the overheads."""
     duration = 8.0 if quick else None
-    repeats = 1 if quick else 3
-    _episode("tube_lti_6", "tube_drhc", 1.0)  # build the tube once (not part of the timing)
-    walls: dict[str, list[float]] = {"delayed_drhc": [], "tube_drhc": []}
-    solves: dict[str, list[np.ndarray]] = {"delayed_drhc": [], "tube_drhc": []}
+    repeats = 1 if quick else 5
+    _episode("tube_lti_6", "tube_drhc", 1.0)  # the tube radii, once (not part of the timing)
+    runs: dict[str, list[dict[str, float]]] = {name: [] for name in CONTROLLERS}
     for _ in range(repeats):
-        for name in walls:
+        for name in CONTROLLERS:
             if progress is not None:
                 progress(f"tubes: {name}")
-            wall, ms = _episode("tube_lti_6", name, duration)
-            walls[name].append(wall)
-            solves[name].append(ms[np.isfinite(ms)])
+            runs[name].append(_episode("tube_lti_6", name, duration))
     out: dict[str, Any] = {"scenario": "tube_lti_6", "repeats": repeats}
-    for name in walls:
-        ms = np.concatenate(solves[name])
-        out[name] = {
-            "episode_wall_s": float(np.median(walls[name])),
-            "solve_ms_mean": float(ms.mean()),
-            "solve_ms_median": float(np.median(ms)),
-            "solve_ms_p95": float(np.percentile(ms, 95)),
-        }
+    for name, eps in runs.items():
+        out[name] = {key: float(np.median([e[key] for e in eps])) for key in eps[0]}
     base, tube = out["delayed_drhc"], out["tube_drhc"]
-    overhead = tube["solve_ms_mean"] / base["solve_ms_mean"] - 1.0
-    out["overhead_solve_time"] = overhead
-    out["overhead_episode_wall"] = tube["episode_wall_s"] / base["episode_wall_s"] - 1.0
+    overheads = {
+        "overhead_controller": "controller_s",
+        "overhead_controller_without_builds": "controller_s_without_builds",
+        "overhead_episode_wall": "episode_wall_s",
+    }
+    for name, key in overheads.items():
+        out[name] = tube[key] / base[key] - 1.0
     out["target_overhead"] = TARGET_OVERHEAD
-    out["target_met"] = bool(out["overhead_episode_wall"] <= TARGET_OVERHEAD)
+    out["target_met"] = bool(out["overhead_controller"] <= TARGET_OVERHEAD)
     return out

@@ -89,6 +89,23 @@ def split_settings(
     )
 
 
+@dataclass(frozen=True)
+class _TubeView:
+    """What Alg. 5.3 derives from one observation's fault and leader data (see ``tube_view``).
+
+    Attributes:
+        involved: Whether the vehicle is involved in a fault (the box 5.31f applies).
+        tubes: α^j tables (N + 1, p) per leader slot with a tube.
+        now: α^j (p,) at t_k per leader agent name with a tube (for plots).
+        offsets: The enlarged offsets (5.28–5.29), read-only; ``None`` without tubes.
+    """
+
+    involved: bool
+    tubes: dict[int, np.ndarray]
+    now: dict[str, np.ndarray]
+    offsets: np.ndarray | None
+
+
 class TubeDRHC(DRHCController):
     """Alg. 5.3: delayed DRHC with manoeuvrability bound (5.31f) and tube-enlarged offsets."""
 
@@ -110,17 +127,23 @@ class TubeDRHC(DRHCController):
         self.monitor = TubeMonitor()
         self._own_box: tuple[np.ndarray, np.ndarray] | None = None
         self._now_tubes: dict[str, np.ndarray] = {}
+        self._view_key: tuple[bytes, ...] | None = None
+        self._view = _TubeView(False, {}, {}, None)
         self.constrained_steps = 0
         self.enlarged_steps = 0
         self._prepare_box(spec)
 
     # -- Alg. 5.3 -----------------------------------------------------------------------------
-    def involved(self, obs: Mapping[str, np.ndarray]) -> bool:
-        """Whether this vehicle is involved in a fault (own/leader fault, or slow followers)."""
-        if self.fault_view(obs).max() > 0.5:
+    def involved(self, obs: Mapping[str, np.ndarray], flags: np.ndarray | None = None) -> bool:
+        """Whether this vehicle is involved in a fault (own/leader fault, or slow followers).
+
+        ``flags``: this step's :meth:`fault_view`, if the caller has it.
+        """
+        flags = self.fault_view(obs) if flags is None else flags
+        if flags.max() > 0.5:
             return True
         nf = self._n_followers
-        return nf > 0 and float(np.asarray(obs["follower_delays"])[:nf].max()) > 1.5
+        return nf > 0 and max(obs["follower_delays"][:nf].tolist()) > 1.5
 
     def fault_view(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
         """Faulty-or-not of [own device, leader slots] that Alg. 5.3 acts on.
@@ -131,16 +154,18 @@ class TubeDRHC(DRHCController):
         flags = self.fault_source(obs)
         return np.asarray(obs["fault_flags"]) if flags is None else flags
 
-    def leader_tubes(self, obs: Mapping[str, np.ndarray]) -> dict[int, np.ndarray]:
+    def leader_tubes(
+        self, obs: Mapping[str, np.ndarray], flags: np.ndarray | None = None
+    ) -> dict[int, np.ndarray]:
         """α^j tables (N + 1, p) per leader slot that gets a tube (delayed or faulty)."""
-        flags = self.fault_view(obs).tolist()
-        ages = np.asarray(obs["leader_ages"]).tolist()
+        faulty = (self.fault_view(obs) if flags is None else flags).tolist()
+        ages = obs["leader_ages"].tolist()
         min_delay = self.tube_settings.min_delay
         out = {}
-        for slot, present in enumerate(np.asarray(obs["leader_mask"]).tolist()):
+        for slot, present in enumerate(obs["leader_mask"].tolist()):
             if present > 0.5:
                 d = max(round(ages[slot]), 1)
-                if d >= min_delay or flags[1 + slot] > 0.5:
+                if d >= min_delay or faulty[1 + slot] > 0.5:
                     out[slot] = self.radii.table(d, self.mu)
         return out
 
@@ -148,24 +173,21 @@ class TubeDRHC(DRHCController):
         self, obs: Mapping[str, np.ndarray], tubes: Mapping[int, np.ndarray]
     ) -> np.ndarray:
         """The offsets r^{ij} after eqs. 5.28–5.29 (tight) or the radial expansion (loose)."""
-        spec = self._spec
-        assert spec is not None
-        pos = list(spec.model.position_index)
         offsets = np.array(obs["leader_offsets"], dtype=float)
         if not tubes:
             return offsets
-        ages = np.asarray(obs["leader_ages"]).tolist()
-        alpha = np.zeros((len(offsets), len(pos)))  # α^j now, per leader slot (0: no tube)
-        for s, tab in tubes.items():
-            alpha[s] = tab[min(max(round(ages[s]), 1), len(tab) - 1)]
-        r = offsets[:, pos]
+        pos = self._pos
+        now = self._alpha_now(obs, tubes)
         if self.tube_settings.formation == "tight":
-            offsets[:, pos] = r + np.sign(r) * alpha
+            for s, alpha in now.items():
+                r = offsets[s, pos]
+                offsets[s, pos] = r + np.sign(r) * alpha
             return offsets
+        r = offsets[:, pos]
         norm = np.linalg.norm(r, axis=1)
-        grow = float(alpha.max())
+        grow = max(float(alpha.max()) for alpha in now.values())
         scale = np.where(
-            (np.asarray(obs["leader_mask"]) > 0.5) & (norm > 0),
+            (obs["leader_mask"] > 0.5) & (norm > 0),
             (norm + grow) / np.where(norm > 0, norm, 1.0),
             1.0,
         )
@@ -174,35 +196,82 @@ class TubeDRHC(DRHCController):
 
     def act(self, obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Steps 2–7 of Alg. 5.3 for one observation."""
-        spec = self._spec
-        if spec is None:
+        if self._spec is None:
             raise RuntimeError(f"{self.name}: call reset(spec) before act()")
-        involved = self.involved(obs)
-        tubes = self.leader_tubes(obs) if involved else {}
-        self._track_tubes(obs, tubes)
-        self._own_box = self.manoeuvrability_box() if involved else None
+        view = self.tube_view(obs)
+        self._track_tubes(obs, view.tubes, view.now)
+        self._own_box = self.manoeuvrability_box() if view.involved else None
         self.constrained_steps += int(self._own_box is not None)
-        if tubes:
+        if view.offsets is not None:
             self.enlarged_steps += 1
-            obs = {**obs, "leader_offsets": self.enlarged_offsets(obs, tubes)}
+            obs = {**obs, "leader_offsets": view.offsets}
         return super().act(obs)
 
+    def tube_view(self, obs: Mapping[str, np.ndarray]) -> _TubeView:
+        """Involvement, leader tubes and enlarged offsets for this observation.
+
+        They depend only on the fault flags, the leader mask, ages and offsets and the follower
+        delays, which stay the same for long stretches (a fault lasts seconds), so the last
+        view is reused while those arrays are unchanged.
+        """
+        flags = self.fault_view(obs)
+        key = (
+            flags.tobytes(),
+            obs["leader_mask"].tobytes(),
+            obs["leader_ages"].tobytes(),
+            obs["leader_offsets"].tobytes(),
+            obs["follower_delays"].tobytes(),
+        )
+        if key == self._view_key:
+            return self._view
+        involved = self.involved(obs, flags)
+        tubes = self.leader_tubes(obs, flags) if involved else {}
+        offsets = None
+        if tubes:
+            offsets = self.enlarged_offsets(obs, tubes)
+            offsets.setflags(write=False)  # handed to every step that reuses this view
+        view = _TubeView(involved, tubes, self._radii_by_leader(obs, tubes), offsets)
+        self._view_key, self._view = key, view
+        return view
+
     def _prepare_box(self, spec: AgentSpec) -> None:
-        """U over the horizon (N, m), the start of every box of eq. 5.31f, and N_f."""
+        """U over the horizon (N, m), the start of every box of eq. 5.31f, N_f, position axes."""
         self._u_lo = np.tile(spec.model.u_min, (spec.horizon_steps, 1))
         self._u_hi = np.tile(spec.model.u_max, (spec.horizon_steps, 1))
         self._n_followers = len(spec.followers)
+        self._pos = np.array(spec.model.position_index)
+        self.set_mu(self.mu)
+
+    def set_mu(self, mu: np.ndarray) -> None:
+        """Use μ (m,) for the manoeuvrability box from now on (Alg. 5.4 lowers it per step)."""
+        self.mu = mu
+        nh = len(self._u_lo)
+        # μ on the overlap h = 0 … N − 2, and no bound beyond it (the last input is free in U)
+        self._mu_rows = np.vstack([np.tile(mu, (nh - 1, 1)), np.full((1, len(mu)), np.inf)])
 
     def manoeuvrability_box(self) -> tuple[np.ndarray, np.ndarray] | None:
         """Bounds (N, m) of eq. 5.31f around the previous plan's inputs (None before one)."""
         prev = self._prev
-        spec = self._spec
-        if prev is None or spec is None or not np.all(np.isfinite(prev.u)):
+        if prev is None or not np.isfinite(prev.u).all():
             return None
-        lo, hi = self._u_lo.copy(), self._u_hi.copy()
-        np.maximum(lo[:-1], prev.u[1:] - self.mu, out=lo[:-1])
-        np.minimum(hi[:-1], prev.u[1:] + self.mu, out=hi[:-1])
-        return lo, hi
+        ahead = np.concatenate((prev.u[1:], prev.u[-1:]))  # u_{t_{k-1}}(t_k + hδ); last: any
+        return np.maximum(self._u_lo, ahead - self._mu_rows), np.minimum(
+            self._u_hi, ahead + self._mu_rows
+        )
+
+    def _alpha_now(
+        self, obs: Mapping[str, np.ndarray], tubes: Mapping[int, np.ndarray]
+    ) -> dict[int, np.ndarray]:
+        """α^j (p,) at t_k per slot with a tube: its table at the plan's age d."""
+        ages = obs["leader_ages"].tolist()
+        return {s: tab[min(max(round(ages[s]), 1), len(tab) - 1)] for s, tab in tubes.items()}
+
+    def _radii_by_leader(
+        self, obs: Mapping[str, np.ndarray], tubes: Mapping[int, np.ndarray]
+    ) -> dict[str, np.ndarray]:
+        """:meth:`_alpha_now` keyed by the leaders' agent names (what :meth:`tube_radii` gives)."""
+        leaders = self._spec.leaders if self._spec is not None else ()
+        return {leaders[s]: a for s, a in self._alpha_now(obs, tubes).items() if s < len(leaders)}
 
     def tube_radii(self) -> dict[str, np.ndarray]:
         """α^j (p,) now, by leader agent name, of the tubes this step used (for plots)."""
@@ -214,29 +283,28 @@ class TubeDRHC(DRHCController):
         sol: Solution = problem.solve(theta, x0, own_box=self._own_box)
         return sol
 
-    def _track_tubes(self, obs: Mapping[str, np.ndarray], tubes: Mapping[int, np.ndarray]) -> None:
-        """Feed the tube monitor with this step's held plans and predicted tubes."""
+    def _track_tubes(
+        self,
+        obs: Mapping[str, np.ndarray],
+        tubes: Mapping[int, np.ndarray],
+        now: dict[str, np.ndarray],
+    ) -> None:
+        """Feed the tube monitor with this step's held plans and tubes; keep ``now`` for plots."""
         pending = self.monitor.pending_slots()
-        if not tubes and not pending:  # nothing to check, store or draw (the usual case)
-            if self._now_tubes:
-                self._now_tubes = {}
+        self._now_tubes = now
+        if not tubes and not pending:  # nothing to check or store (the usual case)
             return
         spec = self._spec
         assert spec is not None
-        k = round(float(obs["time"][0]) / spec.dt)
-        pos = list(spec.model.position_index)
-        ages = obs["leader_ages"]
-        self._now_tubes = {
-            spec.leaders[s]: tab[min(max(round(float(ages[s])), 1), len(tab) - 1)]
-            for s, tab in tubes.items()
-            if s < len(spec.leaders)
-        }
         # Only slots with a tube now or a prediction pending need the monitor (it has nothing
         # to check or store for the others).
-        for slot in [int(s) for s in np.flatnonzero(obs["leader_mask"] > 0.5)]:
-            if slot in tubes or slot in pending:
-                send = k - round(float(ages[slot]))
-                self.monitor.update(slot, send, obs["leader_plans"][slot][:, pos], tubes.get(slot))
+        k = round(float(obs["time"][0]) / spec.dt)
+        ages = obs["leader_ages"].tolist()
+        for slot, present in enumerate(obs["leader_mask"].tolist()):
+            if present > 0.5 and (slot in tubes or slot in pending):
+                send = k - round(ages[slot])
+                plan = obs["leader_plans"][slot]
+                self.monitor.update(slot, send, plan[:, self._pos], tubes.get(slot))
 
     def counters(self) -> dict[str, float]:
         """Solver counters plus the tube counters (checks, violations, constrained steps)."""

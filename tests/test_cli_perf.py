@@ -33,3 +33,23 @@ def test_perf_rejects_unknown_parts(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["perf", "--only", "env,nope", *FAST]) == 2
     err = capsys.readouterr().err
     assert "unknown part(s) ['nope']" in err and "solvers" in err
+
+
+def test_tube_overhead_benchmark_reports_controller_and_wall_overheads() -> None:
+    from controllers.tube_benchmark import TARGET_OVERHEAD, tube_benchmark
+
+    out = tube_benchmark(quick=True)
+    base, tube = out["delayed_drhc"], out["tube_drhc"]
+    for run in (base, tube):
+        assert run["controller_s"] > run["build_s"] > 0  # both build problems inside act()
+        assert run["controller_s_without_builds"] == pytest.approx(
+            run["controller_s"] - run["build_s"]
+        )
+        assert run["episode_wall_s"] > run["controller_s"]  # the closed loop includes the env
+    assert out["overhead_controller"] == pytest.approx(
+        tube["controller_s"] / base["controller_s"] - 1
+    )
+    assert out["overhead_episode_wall"] == pytest.approx(
+        tube["episode_wall_s"] / base["episode_wall_s"] - 1
+    )
+    assert out["target_met"] == (out["overhead_controller"] <= TARGET_OVERHEAD)

@@ -9,16 +9,10 @@ radius α at that sample) and counts a violation when any position axis is outsi
 from __future__ import annotations
 
 from collections.abc import KeysView
-from dataclasses import dataclass
 
 import numpy as np
 
-
-@dataclass
-class _Prediction:
-    send_step: int
-    centre: np.ndarray  # (N + 1, p) positions of the plan
-    alpha: np.ndarray  # (N + 1, p) radii
+_Prediction = tuple[int, np.ndarray, np.ndarray]  # send step, centre (N + 1, p), radii (N + 1, p)
 
 
 class TubeMonitor:
@@ -51,20 +45,25 @@ class TubeMonitor:
             send_step: Step t_s′/δ at which the held plan was sent.
             positions: (N + 1, p) the held plan's positions (row 0: the true position then).
             alpha: (N + 1, p) the tube radius now predicted around it, or ``None`` (no tube).
+
+        The monitor keeps ``positions`` and ``alpha`` as given (no copy): pass arrays that are
+        not written to afterwards (a fresh slice, a read-only tube table).
         """
         old = self._pred.get(slot)
-        if old is not None and send_step > old.send_step:
-            s = send_step - old.send_step
-            if s < len(old.centre):
-                excess = float(np.max(np.abs(positions[0] - old.centre[s]) - old.alpha[s]))
+        if old is not None:
+            sent, centre, radius = old
+            if send_step == sent:  # the same plan again: nothing to check or store
+                return
+            s = send_step - sent
+            if 0 < s < len(centre):
+                excess = float((np.abs(positions[0] - centre[s]) - radius[s]).max())
                 self.checks += 1
                 self.violations += int(excess > self.tol)
                 self.worst_excess = max(self.worst_excess, excess)
-        if old is None or send_step != old.send_step:
-            if alpha is None:
-                self._pred.pop(slot, None)
-            else:
-                self._pred[slot] = _Prediction(send_step, positions.copy(), alpha.copy())
+        if alpha is None:
+            self._pred.pop(slot, None)
+        else:
+            self._pred[slot] = (send_step, positions, alpha)
 
     def pending_slots(self) -> KeysView[int]:
         """Slots with a stored prediction (on other slots, ``update`` without a tube is a no-op)."""

@@ -68,12 +68,13 @@ class TubeRadii:
         mu = check_mu(mu, self.model.m)
         if self.lti is not None:
             tab = np.tile(self.lti.delay_radius(d, mu, self.dt), (self.nh + 1, 1))
-            self._tables[key] = tab
         else:
             from controllers.tubes.nonlinear import nonlinear_tube
 
             res = nonlinear_tube(self.model, self.dt, self.nh, d, mu, **self._nl_kwargs)
-            tab = self._tables[key] = res.alpha
+            tab = res.alpha.copy()
+        tab.setflags(write=False)  # shared by every caller (and kept by the tube monitors)
+        self._tables[key] = tab
         return tab
 
     def now(self, d: int, mu: np.ndarray) -> np.ndarray:

@@ -72,10 +72,7 @@ def solve_separated(
     if plain.success and np.all(a_u @ plain.u.ravel() >= b - 1e-9):
         return plain, 0.0
     nz, r = qp.nz, len(b)
-    lbz, ubz = qp.lbz.copy(), qp.ubz.copy()
-    if own_box is not None:
-        lbz[:k] = np.maximum(lbz[:k], np.asarray(own_box[0]).ravel())
-        ubz[:k] = np.minimum(ubz[:k], np.asarray(own_box[1]).ravel())
+    lbz, ubz = (qp.lbz, qp.ubz) if own_box is None else qp.narrowed_bounds(own_box)
     h = np.zeros((nz + r, nz + r))
     h[:nz, :nz] = qp._h
     h[nz:, nz:] = 2 * SLACK_CURVATURE * np.eye(r)

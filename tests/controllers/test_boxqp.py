@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from controllers.boxqp import solve_box_qp
+from controllers.boxqp import BoxQP, solve_box_qp
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -40,20 +40,60 @@ def test_returns_none_rather_than_a_wrong_answer() -> None:
     assert solve_box_qp(h, c, lo, hi, np.zeros(30), max_iter=1) is None
 
 
-@pytest.mark.parametrize("seed", range(6))
-def test_dual_form_with_the_inverse_agrees(seed: int) -> None:
+def _random_box_qp(seed: int, n: int = 30) -> tuple[np.ndarray, ...]:
     rng = np.random.default_rng(seed)
-    n = 30
     a = rng.normal(size=(60, n))
     h = a.T @ a + 30.0 * np.eye(n)
     c = rng.normal(size=n) * 20
     lo, hi = -rng.uniform(0.1, 1.0, n), rng.uniform(0.1, 1.0, n)
+    return h, c, lo, hi
+
+
+def _daqp(h: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    solver = ca.conic("ref", "daqp", {"h": ca.DM(h).sparsity()}, {"error_on_fail": False})
+    return np.asarray(solver(h=h, g=c, lbx=lo, ubx=hi)["x"]).ravel()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dual_form_agrees_with_the_primal_form_and_daqp(seed: int) -> None:
+    h, c, lo, hi = _random_box_qp(seed)
     z_star = np.linalg.solve(h, -c)
     primal = solve_box_qp(h, c, lo, hi, z_star, max_iter=100)
-    dual = solve_box_qp(h, c, lo, hi, z_star, max_iter=100, hinv=np.linalg.inv(h))
-    solver = ca.conic("ref", "daqp", {"h": ca.DM(h).sparsity()}, {"error_on_fail": False})
-    ref = np.asarray(solver(h=h, g=c, lbx=lo, ubx=hi)["x"]).ravel()
+    dual = BoxQP(h).solve(z_star, lo, hi, max_iter=100)
+    ref = _daqp(h, c, lo, hi)
     for z in (primal, dual):
-        if z is not None:
+        if z is not None:  # the iteration may cycle (seeds 0-2); then both forms say so
             np.testing.assert_allclose(z, ref, atol=1e-6)
-    assert (primal is None) == (dual is None)
+    assert (primal is None) == (dual is None) == (seed < 3)
+
+
+def test_dual_form_warm_starts_from_the_last_active_sets() -> None:
+    # Consecutive, slightly different problems (as in a receding horizon): the second solve
+    # starts from the first one's active sets and still returns the optimum.
+    h, c, lo, hi = _random_box_qp(3)
+    qp = BoxQP(h)
+    first = qp.solve(np.linalg.solve(h, -c), lo, hi)
+    assert first is not None and qp.sets is not None
+    at_l, at_u = qp.sets
+    np.testing.assert_array_equal(at_l, np.isclose(first, lo) & (first < 0))
+    np.testing.assert_array_equal(at_u, np.isclose(first, hi) & (first > 0))
+    c2 = c + np.random.default_rng(9).normal(size=len(c))
+    second = qp.solve(np.linalg.solve(h, -c2), lo, hi)
+    assert second is not None
+    np.testing.assert_allclose(second, _daqp(h, c2, lo, hi), atol=1e-6)
+    # A stale start from an unrelated problem is recovered from (cold restart), not trusted.
+    qp.sets = (np.ones(len(c), dtype=bool), np.zeros(len(c), dtype=bool))
+    again = qp.solve(np.linalg.solve(h, -c2), lo, hi)
+    assert again is not None
+    np.testing.assert_allclose(again, second, atol=1e-9)
+
+
+def test_dual_form_checks_the_gradient_when_the_inverse_is_inexact() -> None:
+    # With a perturbed inverse the rounding bound cannot certify the answer, so the free
+    # gradient is computed: the wrong z it leads to is refused.
+    h, c, lo, hi = _random_box_qp(4)
+    qp = BoxQP(h)
+    noise = np.random.default_rng(0).normal(size=h.shape) * 1e-3 * np.abs(qp.hinv).max()
+    qp.hinv = qp.hinv + noise + noise.T
+    qp.inverse_error = float(np.abs(h @ qp.hinv - np.eye(len(h))).max())
+    assert qp.solve(np.linalg.solve(h, -c), lo, hi) is None
