@@ -172,7 +172,8 @@ def _learn_and_save(
     metadata = {
         **metadata,
         "training": {
-            "config": _jsonable(asdict(cfg)),
+            # the file name only: an absolute path would leak the training machine's layout
+            "config": {**_jsonable(asdict(cfg)), "out": path.name},
             "agent_steps": steps,
             "seconds": round(seconds, 2),
             "agent_steps_per_s": round(steps / max(seconds, 1e-9), 1),

@@ -58,6 +58,7 @@ def test_short_ppo_run_beats_random_and_the_untrained_policy(tmp_path):
     )
     result = train_controller(cfg)
     assert result.agent_steps >= 15_000 and out.exists()
+    assert read_metadata(out)["training"]["config"]["out"] == "ctrl.zip"  # not tmp_path's path
     seeds = [1000, 1001]
     trained = _fleet_return("ppo", seeds, model=str(out))
     random = _fleet_return(lambda a: RandomController(), seeds)
@@ -74,6 +75,7 @@ def test_shipped_models_are_small_and_say_what_they_are(path):
     assert meta["scenario"] == (
         "formation_lti_3" if meta["kind"] == "controller" else "bandwidth_3"
     )
+    assert meta["training"]["config"]["out"] == path.name  # no path of the training machine
 
 
 def test_shipped_controller_acts_deterministically():
