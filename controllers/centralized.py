@@ -37,17 +37,10 @@ import numpy as np
 
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks
 from controllers.nlp import ShootingNLP
-from controllers.qp import satisfies_bounds, solve_constrained
+from controllers.qp import satisfies_bounds, solve_constrained, sqrtm_psd
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.models import LTIModel, VehicleModel
 from drhc_env.spec import AgentSpec
-
-
-def _sqrtm_psd(w: np.ndarray) -> np.ndarray:
-    """Symmetric square root of a PSD weight (so ‖r‖²_W = ‖W^½ r‖²)."""
-    vals, vecs = np.linalg.eigh(0.5 * (w + w.T))
-    out: np.ndarray = (vecs * np.sqrt(np.clip(vals, 0.0, None))) @ vecs.T
-    return out
 
 
 @dataclass(frozen=True)
@@ -200,7 +193,7 @@ class FleetQP:
                         b[:, off_cols(arc)] = np.eye(n)
                     else:  # pragma: no cover - only own and couple_ref blocks at delay 0
                         raise ValueError(f"unexpected cost block {blk.kind!r}")
-                w = _sqrtm_psd(blk.weight)
+                w = sqrtm_psd(blk.weight)
                 a_rows.append(w @ a)
                 b_rows.append(w @ b)
         a_w, b_w = np.vstack(a_rows), np.vstack(b_rows)

@@ -266,17 +266,21 @@ class ShootingNLP:
         return ca.nlpsol(f"drhc_{name}", name, nlp, solver_options(name))
 
     # -- solving --------------------------------------------------------------------------
-    def _solve_w(self, theta: np.ndarray) -> np.ndarray | None:
+    def _solve_w(
+        self, theta: np.ndarray, bounds: tuple[np.ndarray, np.ndarray] | None = None
+    ) -> np.ndarray | None:
         """Solve for θ from the shifted warm start; the decision vector, or ``None`` on failure.
 
-        A failed SQP step is retried with IPOPT from the same start (:data:`SQP_RESCUE`).
+        ``bounds`` replaces (``lbw``, ``ubw``) for this solve. A failed SQP step is retried with
+        IPOPT from the same start (:data:`SQP_RESCUE`).
         """
         if self._solver is None:
             self._build()
+        lbw, ubw = (self.lbw, self.ubw) if bounds is None else bounds
         args: dict[str, Any] = {
             "p": theta,
-            "lbx": self.lbw,
-            "ubx": self.ubw,
+            "lbx": lbw,
+            "ubx": ubw,
             "lbg": self.lbg,
             "ubg": self.ubg,
         }
@@ -462,7 +466,7 @@ class NonlinearProblem(ShootingNLP):
         """Solve for θ, warm-started from the previous solution shifted by one step.
 
         Args:
-            theta: Parameters from :meth:`theta`.
+            theta: Parameters (:func:`~controllers.cost.stack_theta`).
             x0: Own state (n,), the plan's first sample.
             own_box: Optional per-step bounds (lower, upper), each (N, m), intersected with U
                 on the own inputs for this solve only (eq. 5.31f); ``None``: as built.
@@ -473,17 +477,14 @@ class NonlinearProblem(ShootingNLP):
             solver's verdict (a failure returns NaN inputs, it never raises); ``constrained``
             tells whether an input bound is active.
         """
+        bounds = None
         if own_box is not None:
-            saved = self.lbw, self.ubw
-            self.lbw, self.ubw = self.lbw.copy(), self.ubw.copy()
+            lbw, ubw = self.lbw.copy(), self.ubw.copy()
             iu = self._iu[0]
-            self.lbw[iu] = np.maximum(self.lbw[iu], np.asarray(own_box[0]))
-            self.ubw[iu] = np.minimum(self.ubw[iu], np.asarray(own_box[1]))
-            try:
-                return self.solve(theta, x0)
-            finally:
-                self.lbw, self.ubw = saved
-        w = self._solve_w(theta)
+            lbw[iu] = np.maximum(lbw[iu], np.asarray(own_box[0]))
+            ubw[iu] = np.minimum(ubw[iu], np.asarray(own_box[1]))
+            bounds = (lbw, ubw)
+        w = self._solve_w(theta, bounds)
         if w is None:
             x = np.full((self.nh + 1, self.n), np.nan)
             x[0] = x0

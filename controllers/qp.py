@@ -43,7 +43,8 @@ class Solution:
     constrained: bool
 
 
-def _sqrtm_psd(w: np.ndarray) -> np.ndarray:
+def sqrtm_psd(w: np.ndarray) -> np.ndarray:
+    """Symmetric square root of a PSD weight (so ‖r‖²_W = ‖W^½ r‖²)."""
     vals, vecs = np.linalg.eigh(0.5 * (w + w.T))
     out: np.ndarray = (vecs * np.sqrt(np.clip(vals, 0.0, None))) @ vecs.T
     return out
@@ -178,7 +179,7 @@ class CondensedQP:
             a_blk, b_blk = self._affine_block(blk, powers, gamma, z_off, th_x0, th_xc, nth)
             w = roots.get(id(blk.weight))
             if w is None:
-                w = roots[id(blk.weight)] = _sqrtm_psd(blk.weight)
+                w = roots[id(blk.weight)] = sqrtm_psd(blk.weight)
             a_rows.append(w @ a_blk)
             b_rows.append(w @ b_blk)
         a_w = np.vstack(a_rows)  # residual_w = a_w z − b_w θ
