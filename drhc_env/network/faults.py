@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,6 +53,22 @@ class FaultEvent:
         return self.start <= t < self.end
 
 
+class LinkFaults(NamedTuple):
+    """What the faults of both ends do to each link (:meth:`DeviceStatus.link_delays`).
+
+    Attributes:
+        delay: Delay per link in steps (int64).
+        degraded: Whether the source's TX or the destination's RX has failed.
+        on_model: Degraded onto a backup without a fixed delay (its own delay model applies).
+        blocked: Degraded with no backup at all (nothing gets through).
+    """
+
+    delay: np.ndarray
+    degraded: np.ndarray
+    on_model: np.ndarray
+    blocked: np.ndarray
+
+
 @dataclass(frozen=True)
 class DeviceStatus:
     """Ground-truth device state of every vehicle at one instant.
@@ -76,6 +93,36 @@ class DeviceStatus:
     def any(self) -> bool:
         """Whether any device is faulty."""
         return bool(self.tx_faulty.any() or self.rx_faulty.any())
+
+    def link_delays(
+        self,
+        src: np.ndarray,
+        dst: np.ndarray,
+        healthy: np.ndarray | int,
+        backup: np.ndarray | int,
+    ) -> LinkFaults:
+        """Delays of links src → dst under these faults (the one rule every message follows).
+
+        A link is degraded when its source's transmitter or its destination's receiver has
+        failed; it then takes the fixed backup delay of the failed device (the larger of the
+        two), or ``backup`` where the failed device's backup has no fixed delay.
+
+        Args:
+            src: Source vehicle per link.
+            dst: Destination vehicle per link.
+            healthy: Delay per link (or one for all) when neither end has failed, steps.
+            backup: Delay per link (or one for all) on a backup without a fixed delay, steps.
+
+        Returns:
+            Per link: the delay, whether it is degraded, on the backup's own model, or blocked.
+        """
+        tx, rx = self.tx_faulty[src], self.rx_faulty[dst]
+        degraded = tx | rx
+        fixed = np.maximum(np.where(tx, self.tx_delay[src], 0), np.where(rx, self.rx_delay[dst], 0))
+        on_model = degraded & (fixed == 0)
+        delay = np.where(degraded, np.where(fixed > 0, fixed, backup), healthy)
+        blocked = (tx & self.no_backup_tx[src]) | (rx & self.no_backup_rx[dst])
+        return LinkFaults(delay.astype(np.int64), degraded, on_model, blocked)
 
 
 class FaultSchedule:

@@ -209,15 +209,8 @@ class Network:
             limited = np.zeros(self.n_links, dtype=bool)
         if not status.any:
             return base, limited, None
-        tx, rx = status.tx_faulty[snd], status.rx_faulty[rcv]
-        degraded = tx | rx
-        fixed = np.maximum(
-            np.where(tx, status.tx_delay[snd], 0), np.where(rx, status.rx_delay[rcv], 0)
-        )
-        on_model = degraded & (fixed == 0)
-        delay = np.where(degraded, np.where(fixed > 0, fixed, self._bandwidth_delay(shares)), base)
-        blocked = (tx & status.no_backup_tx[snd]) | (rx & status.no_backup_rx[rcv])
-        return delay, (limited & ~degraded) | on_model, blocked
+        lf = status.link_delays(snd, rcv, base, self._bandwidth_delay(shares))
+        return lf.delay, (limited & ~lf.degraded) | lf.on_model, lf.blocked
 
     # -- one step -----------------------------------------------------------------------------
     def send(self, step: int, plans: np.ndarray, shares: np.ndarray | None = None) -> None:
@@ -325,21 +318,12 @@ class Network:
     def _reverse_delays(self, step: int) -> tuple[np.ndarray, np.ndarray | None]:
         """Acknowledgment delays: healthy → 1 step; a faulty end → its backup rules."""
         status = self.faults.status(step * self.settings.dt)
-        delay = self._ones
-        blocked = None
-        if status.any:
-            tx, rx = status.tx_faulty[self.receiver], status.rx_faulty[self.sender]
-            fixed = np.maximum(
-                np.where(tx, status.tx_delay[self.receiver], 0),
-                np.where(rx, status.rx_delay[self.sender], 0),
-            )
-            # Acknowledgments are tiny: on a backup link without a fixed delay they take one step
-            # more than a healthy link, enough for the two-step rule of §3.2.3.2 to notice.
-            delay = np.where(tx | rx, np.where(fixed > 0, fixed, 2), 1)
-            blocked = (tx & status.no_backup_tx[self.receiver]) | (
-                rx & status.no_backup_rx[self.sender]
-            )
-        return delay.astype(np.int64), blocked
+        if not status.any:
+            return self._ones.astype(np.int64), None
+        # Acknowledgments are tiny: on a backup link without a fixed delay they take one step
+        # more than a healthy link, enough for the two-step rule of §3.2.3.2 to notice.
+        lf = status.link_delays(self.receiver, self.sender, 1, 2)
+        return lf.delay, lf.blocked
 
     def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)

@@ -143,9 +143,11 @@ class HealthSignals:
         hit = self._delay_memo.get(key)
         if hit is None or hit[0] is not status:
             src, dst = (self.sender, self.listener) if forward else (self.listener, self.sender)
+            lf = status.link_delays(src, dst, base, self._backup_delay[src])
             hit = self._delay_memo[key] = (
                 status,
-                *_degraded(status, src, dst, base, self._backup_delay),
+                lf.delay,
+                lf.blocked if lf.blocked.any() else None,
             )
         return hit[1], hit[2]
 
@@ -189,19 +191,3 @@ class HealthSignals:
             total = self._fwd + self._rev
             return np.where(step - total >= 0, total, NONE)
         return np.where(self.acked_sent == NONE, NONE, step - self.acked_sent)
-
-
-def _degraded(
-    status: DeviceStatus,
-    src: np.ndarray,
-    dst: np.ndarray,
-    base: np.ndarray,
-    backup: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray | None]:
-    """Delays and blocked mask where the source's TX or the destination's RX has failed."""
-    tx, rx = status.tx_faulty[src], status.rx_faulty[dst]
-    degraded = tx | rx
-    fixed = np.maximum(np.where(tx, status.tx_delay[src], 0), np.where(rx, status.rx_delay[dst], 0))
-    delay = np.where(degraded, np.where(fixed > 0, fixed, backup[src]), base)
-    blocked = (tx & status.no_backup_tx[src]) | (rx & status.no_backup_rx[dst])
-    return delay.astype(np.int64), blocked if blocked.any() else None

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 import drhc_env
 from drhc_env.network import (
     BernoulliLoss,
+    DeviceStatus,
     FaultEvent,
     FaultSchedule,
     GilbertElliottLoss,
@@ -401,3 +402,25 @@ def test_loss_parameters_are_validated(p):
             GilbertElliottLoss(0.1, p)
         with pytest.raises(ValueError, match="loss_bad"):
             GilbertElliottLoss(0.1, 0.1, 0.0, p)
+
+
+def test_link_delays_apply_the_failed_ends_backup_rules() -> None:
+    # Vehicle 0's TX is on a 5-step backup; vehicle 2's RX on a backup with no fixed delay;
+    # vehicle 1's TX has failed with no backup at all.
+    status = DeviceStatus(
+        tx_faulty=np.array([True, True, False]),
+        rx_faulty=np.array([False, False, True]),
+        tx_delay=np.array([5, 0, 0]),
+        rx_delay=np.array([0, 0, 0]),
+        no_backup_tx=np.array([False, True, False]),
+        no_backup_rx=np.array([False, False, False]),
+    )
+    src, dst = np.array([0, 0, 1, 2, 2]), np.array([1, 2, 0, 0, 1])
+    lf = status.link_delays(src, dst, healthy=1, backup=9)
+    # 0→1: TX backup (5); 0→2: TX 5 and RX on its model: the fixed delay wins (5);
+    # 1→0: blocked; 2→0, 2→1: healthy ends (1).
+    np.testing.assert_array_equal(lf.delay, [5, 5, 9, 1, 1])
+    np.testing.assert_array_equal(lf.degraded, [True, True, True, False, False])
+    np.testing.assert_array_equal(lf.on_model, [False, False, True, False, False])
+    np.testing.assert_array_equal(lf.blocked, [False, False, True, False, False])
+    assert lf.delay.dtype == np.int64
