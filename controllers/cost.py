@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -140,6 +141,41 @@ def cost_blocks(spec: AgentSpec, p: np.ndarray, pattern: tuple[LeaderTerm, ...])
             blocks.append(CostBlock("tail_x", term.tail, row, p))
             blocks += [CostBlock("tail_u", k, row, r) for k in range(term.tail)]
     return blocks
+
+
+class ThetaLayout(NamedTuple):
+    """Where each part of θ (:func:`stack_theta`) starts, for one problem's shape.
+
+    Attributes:
+        xc: Own target x^c (``target_samples`` rows of n).
+        ref: Leaders' aligned plans (rows × (N + 1) × n).
+        offsets: r^{ij} per leader term (rows × n).
+        leader_xc: Leaders' targets (rows × n).
+        y0: Tails' starts (rows × n).
+        size: Length of θ.
+    """
+
+    xc: int
+    ref: int
+    offsets: int
+    leader_xc: int
+    y0: int
+    size: int
+
+
+def theta_layout(n: int, rows: int, horizon: int, target_samples: int) -> ThetaLayout:
+    """The layout of θ for n states, ``rows`` leader terms, N = ``horizon``; x0 starts at 0.
+
+    Raises:
+        ValueError: ``target_samples`` is neither 1 (the held target) nor N + 1 (its trajectory).
+    """
+    if target_samples not in (1, horizon + 1):
+        raise ValueError(f"target_samples must be 1 or N + 1 = {horizon + 1}, got {target_samples}")
+    ref = n + target_samples * n
+    offsets = ref + rows * (horizon + 1) * n
+    leader_xc = offsets + rows * n
+    y0 = leader_xc + rows * n
+    return ThetaLayout(n, ref, offsets, leader_xc, y0, y0 + rows * n)
 
 
 def stack_theta(

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.cost import CostBlock, LeaderTerm, cost_blocks
+from controllers.cost import CostBlock, LeaderTerm, cost_blocks, theta_layout
 from controllers.qp import Solution
 from drhc_env.models import VehicleModel
 from drhc_env.models.integrate import rk4_step
@@ -401,26 +401,20 @@ class NonlinearProblem(ShootingNLP):
         target_samples: int = 1,
     ) -> None:
         n, nh, rows = model.n, spec.horizon_steps, len(pattern)
-        # θ = [x0, xc (target_samples, n), refs (rows, nh+1, n), offsets, leader targets, y0],
-        # as in CondensedQP.
-        if target_samples not in (1, nh + 1):
-            raise ValueError(f"target_samples must be 1 or N + 1 = {nh + 1}, got {target_samples}")
+        # θ = [x0, xc (target_samples, n), refs (rows, nh+1, n), offsets, leader targets, y0]
+        lay = theta_layout(n, rows, nh, target_samples)
         self.target_samples = target_samples
-        th_ref = n + target_samples * n
-        th_off = th_ref + rows * (nh + 1) * n
-        th_lxc = th_off + rows * n
-        th_y0 = th_lxc + rows * n
         super().__init__(
             model,
             spec.dt,
             [nh, *[t.tail for t in pattern]],
-            [0, *[th_y0 + r * n for r in range(rows)]],
-            th_y0 + rows * n,
+            [0, *[lay.y0 + r * n for r in range(rows)]],
+            lay.size,
             str(getattr(settings, "nlp_solver", "sqpmethod")),
         )
         self.spec, self.p = spec, np.asarray(p, dtype=float)
         self.nh, self.pattern = nh, pattern
-        self._theta_layout = (th_ref, th_off, th_lxc, th_y0)
+        self._theta_layout = lay
         self._blocks = cost_blocks(spec, self.p, pattern)
         self._build()
 
@@ -437,7 +431,8 @@ class NonlinearProblem(ShootingNLP):
     def _residual(self, blk: CostBlock, us: list[list[Any]], xs: list[list[Any]], th: Any) -> Any:
         """The symbolic residual of one cost block (see :class:`~controllers.cost.CostBlock`)."""
         n, nh = self.n, self.nh
-        th_ref, th_off, th_lxc, _ = self._theta_layout
+        lay = self._theta_layout
+        th_ref, th_off, th_lxc = lay.ref, lay.offsets, lay.leader_xc
         row, i = blk.row, blk.index
         if blk.kind == "own_x":
             j = i if self.target_samples > 1 else 0

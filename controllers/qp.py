@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from controllers.boxqp import BoxQP
-from controllers.cost import CostBlock, LeaderTerm, cost_blocks
+from controllers.cost import CostBlock, LeaderTerm, cost_blocks, theta_layout
 from drhc_env.models import LTIModel
 from drhc_env.spec import AgentSpec
 
@@ -145,16 +145,10 @@ class CondensedQP:
         z_off = np.cumsum([0, nh * m, *[t * m for t in tails]])
         self.nz = nz = int(z_off[-1])
         # θ = [x0, xc (target_samples, n), refs (rows, nh+1, n), offsets, leader targets, y0]
-        if target_samples not in (1, nh + 1):
-            raise ValueError(f"target_samples must be 1 or N + 1 = {nh + 1}, got {target_samples}")
+        self._theta_layout = lay = theta_layout(n, rows, nh, target_samples)
         self.target_samples = target_samples
-        th_x0, th_xc = 0, n
-        th_ref = th_xc + target_samples * n
-        th_off = th_ref + rows * (nh + 1) * n
-        th_lxc = th_off + rows * n
-        th_y0 = th_lxc + rows * n
-        self.ntheta = nth = th_y0 + rows * n
-        self._theta_layout = (th_ref, th_off, th_lxc, th_y0)
+        th_x0, th_xc, th_y0 = 0, lay.xc, lay.y0
+        self.ntheta = nth = lay.size
 
         powers = [np.eye(n)]
         for _ in range(max([nh, *tails])):
@@ -237,7 +231,8 @@ class CondensedQP:
     ) -> tuple[np.ndarray, np.ndarray]:
         """(A, B) with residual = A z − B θ for one cost block."""
         n, m, nh, nz = self.n, self.m, self.nh, self.nz
-        th_ref, th_off, th_lxc, th_y0 = self._theta_layout
+        lay = self._theta_layout
+        th_ref, th_off, th_lxc, th_y0 = lay.ref, lay.offsets, lay.leader_xc, lay.y0
         eye = np.eye(n)
         if blk.kind == "own_u":
             a = np.zeros((m, nz))
