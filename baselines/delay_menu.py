@@ -21,6 +21,8 @@ import itertools
 
 import numpy as np
 
+from drhc_env.network.bandwidth import bandwidth_share
+
 
 def delay_menu(
     n_slots: int, packet_bytes: float, bandwidth: float, dt: float, max_delay: int
@@ -37,10 +39,11 @@ def delay_menu(
     Raises:
         ValueError: when not even σ = max_delay on every link fits the budget.
     """
-    need = packet_bytes / (dt * bandwidth)  # Σ_j need/σ_j ≤ 1
     levels = np.arange(1, max_delay + 1)
     feasible = [
-        s for s in itertools.product(levels, repeat=n_slots) if sum(need / v for v in s) <= 1 + 1e-9
+        s
+        for s in itertools.product(levels, repeat=n_slots)
+        if bandwidth_share(packet_bytes, s, dt, bandwidth).sum() <= 1 + 1e-9  # eq. 7.37
     ]
     if not feasible:
         raise ValueError(
@@ -62,5 +65,5 @@ def menu_shares(
     s = np.zeros(len(sigma))
     if n_followers == 0:
         return s
-    s[:n_followers] = packet_bytes / (dt * np.asarray(sigma[:n_followers], dtype=float) * bandwidth)
+    s[:n_followers] = bandwidth_share(packet_bytes, sigma[:n_followers], dt, bandwidth)
     return np.asarray(s / s.sum())

@@ -23,7 +23,6 @@ approximation of the mismatch "for interval [t_k, t_{k+1}]", i.e. a constant sta
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -41,6 +40,7 @@ from controllers.allocators.equal import equal_shares
 from controllers.allocators.problem71 import Problem71, shares_for_delays
 from controllers.terminal import lyapunov_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
+from drhc_env.network.bandwidth import delivery_steps
 from drhc_env.spec import AgentSpec
 
 
@@ -103,8 +103,8 @@ class MismatchAllocator:
         self._packets = np.full(n_f, k_bytes)
         self._equal = equal_shares(spec)
         self._equal.flags.writeable = False
-        lo = max(1, math.ceil(k_bytes / (dt * band) - 1e-9))  # the whole of B for one follower
-        equal_delay = max(1, math.ceil(n_f * k_bytes / (band * dt) - 1e-9))  # eq. 7.40
+        lo = max(1, int(delivery_steps(k_bytes, band, dt)))  # the whole of B for one follower
+        equal_delay = max(1, int(delivery_steps(n_f * k_bytes, band, dt)))  # eq. 7.40
         hi = st.max_delay or max(spec.horizon_steps, 2 * equal_delay)
         self.equal_delays = tuple([equal_delay] * n_f)
         self.delays: tuple[int, ...] = self.equal_delays
@@ -141,7 +141,7 @@ class MismatchAllocator:
         self._w_flat = np.ascontiguousarray(self._w.reshape(last, -1).T)  # (n², len(σ))
         # The budget must admit every follower at the largest delay offered.
         if n_f * k_bytes / (dt * (lo + last - 1)) > band * (1 + 1e-12):
-            need = math.ceil(n_f * k_bytes / (dt * band))
+            need = int(delivery_steps(n_f * k_bytes, band, dt))
             raise ControllerError(
                 f"mismatch: max_delay={lo + last - 1} steps cannot serve {n_f} followers with"
                 f" K={k_bytes:g} B and B={band:g} B/s; it must be at least {need}"

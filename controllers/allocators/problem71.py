@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from drhc_env.network.bandwidth import bandwidth_share
+
 _REL_TIE = 1e-12
 _BUDGET_TOL = 1e-12  # far below the network's rounding slack (1e-9 of a step)
 
@@ -42,8 +44,7 @@ def bandwidth_load(
     delays: np.ndarray | tuple[int, ...], packet_bytes: np.ndarray, dt: float, bandwidth: float
 ) -> float:
     """Σ_j K_j / (δ σ_j) / B: the left side of 7.37 over B (feasible when ≤ 1)."""
-    d = np.asarray(delays, dtype=float)
-    return float(np.sum(np.asarray(packet_bytes, dtype=float) / (dt * d)) / bandwidth)
+    return float(np.sum(bandwidth_share(packet_bytes, delays, dt, bandwidth)))
 
 
 _Key = tuple[float, int, int, tuple[int, ...]]
@@ -100,7 +101,7 @@ def solve_problem71(
     if len(sig) == 0 or sig[0] < 1:
         raise ValueError(f"delays: expected integers >= 1, got {delays}")
     # load[j, s]: fraction of B follower j takes at candidate s.
-    load = k[:, None] / (dt * sig[None, :]) / bandwidth
+    load = bandwidth_share(k[:, None], sig[None, :], dt, bandwidth)
     min_load_rest = np.concatenate([np.cumsum(load[::-1, -1])[::-1], [0.0]])
     if min_load_rest[0] > 1.0 + _BUDGET_TOL:
         raise ValueError(
@@ -146,7 +147,7 @@ def shares_for_delays(
     are scaled back just inside the budget (1 − 1e-12: a plain s / Σs can still sum to 1 + 1 ulp;
     the network's ⌈·⌉ tolerates 1e-9, so the delays stay σ_j).
     """
-    s = np.asarray(packet_bytes, dtype=float) / (dt * np.asarray(delays, dtype=float)) / bandwidth
+    s = bandwidth_share(packet_bytes, delays, dt, bandwidth)
     total = float(s.sum())
     if total > 1.0:
         s = s * ((1.0 - 1e-12) / total)
@@ -187,7 +188,7 @@ class Problem71:
             return
         grid = np.indices((n_s,) * n_f).reshape(n_f, -1).T  # every choice, as candidate indices
         sig = np.asarray(delays)[grid]
-        load = (self.packet_bytes / (self.dt * sig)).sum(axis=1) / self.bandwidth
+        load = bandwidth_share(self.packet_bytes, sig, self.dt, self.bandwidth).sum(axis=1)
         keep = load <= 1.0 + _BUDGET_TOL
         if not keep.any():
             solve_problem71(np.zeros((n_f, n_s)), delays, self.packet_bytes, dt, bandwidth)

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from drhc_env.arrays import filled
+from drhc_env.network.bandwidth import delivery_steps
 from drhc_env.network.faults import FaultSchedule
 from drhc_env.network.lane import NONE, MessageLane
 from drhc_env.network.loss import LossModel, NoLoss
@@ -185,8 +186,7 @@ class Network:
             else np.asarray(self._plan_bandwidth)[self.sender]
         )
         with np.errstate(divide="ignore"):
-            tau = np.where(b_ij > 0, self.settings.packet_bytes / np.maximum(b_ij, 1e-300), np.inf)
-        steps = np.ceil(tau / self.settings.dt - 1e-9)
+            steps = delivery_steps(self.settings.packet_bytes, b_ij, self.settings.dt)
         big = self._lane_delay + 1
         return np.where(np.isfinite(steps), np.clip(steps, 1, big), big).astype(np.int64)
 

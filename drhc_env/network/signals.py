@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from drhc_env.network.bandwidth import delivery_steps
 from drhc_env.network.faults import DeviceStatus, FaultSchedule
 from drhc_env.network.lane import NONE, MessageLane
 from drhc_env.network.loss import LossModel, NoLoss
@@ -91,7 +92,7 @@ class HealthSignals:
         per_vehicle = np.ones(n_vehicles, dtype=np.int64)
         backup = np.full(n_vehicles, BACKUP_MIN_DELAY, dtype=np.int64)
         if sigma is not None:
-            steps = np.ceil(sigma / (st.bandwidth * st.dt) - 1e-9).astype(np.int64)
+            steps = delivery_steps(sigma, st.bandwidth, st.dt).astype(np.int64)
             per_vehicle = np.maximum(per_vehicle, steps)
             backup = np.maximum(backup, steps)
         if st.delay is not None:
