@@ -208,6 +208,10 @@ class CondensedQP:
                 vel_t.append(vt)
         self._vel_z = np.vstack(vel_z) if vel_z else np.zeros((0, nz))
         self._vel_t = np.vstack(vel_t) if vel_t else np.zeros((0, nth))
+        # Velocities depend on θ only through x0 and the tails' starts y0: keep those columns
+        # (12 of ~200 for tube_lti_6) for the per-step product.
+        self._vel_cols = np.flatnonzero(np.any(self._vel_t != 0.0, axis=0))
+        self._vel_t_used = np.ascontiguousarray(self._vel_t[:, self._vel_cols])
         self._speed_bounded = math.isfinite(self.vmax) and len(self._vel_z) > 0
         if self._speed_bounded:
             ang = 2 * np.pi * np.arange(speed_sides) / speed_sides
@@ -293,7 +297,7 @@ class CondensedQP:
         """
         z = self._k @ theta
         bounds = (self.lbz, self.ubz) if own_box is None else self.narrowed_bounds(own_box)
-        vel_theta = self._vel_t @ theta if self._speed_bounded else None
+        vel_theta = self._vel_t_used @ theta[self._vel_cols] if self._speed_bounded else None
         lbz, ubz = bounds
         constrained = bool((z < lbz - 1e-9).any() or (z > ubz + 1e-9).any()) or (
             vel_theta is not None and not within_speed(self, z, vel_theta)
