@@ -218,6 +218,7 @@ class FleetQP:
                 vel_z.append(vz)
                 vel_t.append(vt)
         self._vel_z, self._vel_t = np.vstack(vel_z), np.vstack(vel_t)
+        self._t_cols = slice(None)  # the velocity maps act on the whole θ
         if self._speed_bounded:
             ang = 2 * np.pi * np.arange(speed_sides) / speed_sides
             face = np.stack([np.cos(ang), np.sin(ang)], axis=1)

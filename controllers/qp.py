@@ -54,11 +54,12 @@ def satisfies_bounds(qp: Any, z: np.ndarray, theta: np.ndarray, tol: float = 1e-
     """Whether z of a condensed QP ``qp`` meets its input boxes and the true ‖v‖ ≤ v_max.
 
     ``qp`` provides ``lbz``, ``ubz``, ``vmax``, ``_speed_bounded`` and the velocity maps
-    ``_vel_z``, ``_vel_t`` (velocity at every predicted sample = vel_z z + vel_t θ).
+    ``_vel_z``, ``_vel_t`` (velocity at every predicted sample = vel_z z + vel_t θ[_t_cols]:
+    ``_t_cols`` are the θ entries velocities depend on, or all of them).
     """
     if (z < qp.lbz - tol).any() or (z > qp.ubz + tol).any():
         return False
-    return not qp._speed_bounded or within_speed(qp, z, qp._vel_t @ theta)
+    return not qp._speed_bounded or within_speed(qp, z, qp._vel_t @ theta[qp._t_cols])
 
 
 def within_speed(qp: Any, z: np.ndarray, vel_theta: np.ndarray) -> bool:
@@ -76,8 +77,9 @@ def solve_constrained(
     """Solve the constrained QP of a condensed problem ``qp`` with DAQP, warm-started.
 
     ``qp`` provides the Hessian ``_h``, gradient map ``_g`` (gradient = H z + G θ), the boxes
-    ``lbz``/``ubz`` (or ``bounds`` instead), the speed polygon ``_c_z``, ``_c_t``,
-    ``_poly_rhs`` (if ``_speed_bounded``) and the slots ``_solver`` and ``_warm``. DAQP (dense
+    ``lbz``/``ubz`` (or ``bounds`` instead), the speed polygon ``_c_z``, ``_c_t`` (on
+    θ[``_t_cols``]), ``_poly_rhs`` (if ``_speed_bounded``) and the slots ``_solver`` and
+    ``_warm``. DAQP (dense
     active set) is as fast as qpOASES on these problems and prints nothing. Never raises: a
     failure returns ``(NaN…, False)``.
     """
@@ -93,7 +95,7 @@ def solve_constrained(
     if qp._speed_bounded:
         args.update(
             a=qp._c_z,
-            uba=qp._poly_rhs - qp._c_t @ theta,
+            uba=qp._poly_rhs - qp._c_t @ theta[qp._t_cols],
             lba=np.full(len(qp._c_z), -np.inf),
         )
     if qp._warm is not None:
@@ -207,11 +209,11 @@ class CondensedQP:
                 vel_z.append(vz)
                 vel_t.append(vt)
         self._vel_z = np.vstack(vel_z) if vel_z else np.zeros((0, nz))
-        self._vel_t = np.vstack(vel_t) if vel_t else np.zeros((0, nth))
-        # Velocities depend on θ only through x0 and the tails' starts y0: keep those columns
-        # (12 of ~200 for tube_lti_6) for the per-step product.
-        self._vel_cols = np.flatnonzero(np.any(self._vel_t != 0.0, axis=0))
-        self._vel_t_used = np.ascontiguousarray(self._vel_t[:, self._vel_cols])
+        vel_theta = np.vstack(vel_t) if vel_t else np.zeros((0, nth))
+        # Velocities depend on θ only through x0 and the tails' starts y0: the maps keep only
+        # those columns (12 of ~200 on tube_lti_6), θ[_t_cols].
+        self._t_cols = np.flatnonzero(np.any(vel_theta != 0.0, axis=0))
+        self._vel_t = np.ascontiguousarray(vel_theta[:, self._t_cols])
         self._speed_bounded = math.isfinite(self.vmax) and len(self._vel_z) > 0
         if self._speed_bounded:
             ang = 2 * np.pi * np.arange(speed_sides) / speed_sides
@@ -297,7 +299,7 @@ class CondensedQP:
         """
         z = self._k @ theta
         bounds = (self.lbz, self.ubz) if own_box is None else self.narrowed_bounds(own_box)
-        vel_theta = self._vel_t_used @ theta[self._vel_cols] if self._speed_bounded else None
+        vel_theta = self._vel_t @ theta[self._t_cols] if self._speed_bounded else None
         lbz, ubz = bounds
         constrained = bool((z < lbz - 1e-9).any() or (z > ubz + 1e-9).any()) or (
             vel_theta is not None and not within_speed(self, z, vel_theta)

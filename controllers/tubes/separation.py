@@ -86,7 +86,7 @@ def solve_separated(
         speed[:, :nz] = qp._c_z
         rows = np.vstack([rows, speed])
         lba = np.concatenate([lba, np.full(len(speed), -np.inf)])
-        uba = np.concatenate([uba, qp._poly_rhs - qp._c_t @ theta])
+        uba = np.concatenate([uba, qp._poly_rhs - qp._c_t @ theta[qp._t_cols]])
     key = (nz + r, len(rows))
     solver = _SOLVERS.get(key)
     if solver is None:
