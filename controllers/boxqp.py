@@ -78,6 +78,9 @@ class BoxQP:
     free gradient, (H H⁻¹ − I)_{F,A} ν, is bounded by ``inverse_error`` · Σ|ν|; when that bound
     does not certify the answer, the free gradient H(z − z*) is computed and checked.
 
+    It keeps nothing between solves (it can serve several problems with the same H); the caller
+    keeps the active sets each solve returns and starts the next one from them.
+
     Args:
         h: H (n×n), symmetric positive definite.
     """
@@ -87,42 +90,42 @@ class BoxQP:
         self.hinv = np.linalg.inv(h)
         self.scale = float(np.abs(h).max(initial=0.0))
         self.inverse_error = float(np.abs(h @ self.hinv - np.eye(len(h))).max(initial=0.0))
-        self.sets: BoxSets | None = None  # the last solve's active sets: the next warm start
 
     def solve(
         self,
         z_star: np.ndarray,
         lower: np.ndarray,
         upper: np.ndarray,
+        sets: BoxSets | None = None,
         max_iter: int = 30,
         tol: float = 1e-8,
-    ) -> np.ndarray | None:
-        """The minimizer, or ``None`` if the iteration did not settle on a certified optimum.
+    ) -> tuple[np.ndarray, BoxSets] | None:
+        """The minimizer and its active sets, or ``None`` if no certified optimum was reached.
 
         Args:
             z_star: The unconstrained minimizer −H⁻¹c (n,); the answer is optimal for this c.
             lower: Lower bounds (n,).
             upper: Upper bounds (n,), lower ≤ upper.
-            max_iter: Active-set updates before giving up (per start: the previous sets, then
-                the bounds z* violates).
+            sets: Active sets to start from (the previous step's, returned by the last solve);
+                a start that does not settle is retried from the bounds z* violates.
+            max_iter: Active-set updates before giving up (per start).
             tol: Tolerance on the free gradient, scaled by max|H| (1 + max|z*|).
         """
         found = None
-        if self.sets is not None:
-            found = self._iterate(z_star, lower, upper, self.sets, max_iter)
+        if sets is not None:
+            found = self._iterate(z_star, lower, upper, sets, max_iter)
         if found is None:
             found = self._iterate(z_star, lower, upper, (z_star < lower, z_star > upper), max_iter)
         if found is None:
             return None
-        z, act, nu, sets = found
+        z, act, nu, final = found
         t = tol * (1.0 + self.scale * (1.0 + float(np.abs(z_star).max(initial=0.0))))
         if self.inverse_error * float(np.abs(nu).sum()) > t:
             grad = self.h @ (z - z_star)
             grad[act] = 0.0
             if float(np.abs(grad).max(initial=0.0)) > t:
                 return None
-        self.sets = sets
-        return z
+        return z, final
 
     def _iterate(
         self,

@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from controllers.cost import LeaderTerm, aligned_references, coupling_pattern, stack_theta
+from controllers.problem_cache import shared_problem
 from controllers.qp import CondensedQP, Solution
 from controllers.settings import DRHCSettings
 from controllers.terminal import lyapunov_terminal_penalty
@@ -170,18 +171,31 @@ class DRHCController:
         return out
 
     def _build(self, pattern: tuple[LeaderTerm, ...], target_samples: int = 1) -> Any:
+        """This vehicle's problem for ``pattern``: a clone of the process's shared one.
+
+        :mod:`controllers.problem_cache` builds each distinct problem once per process (the
+        key is everything the build reads); the clone has its own warm starts.
+        """
         spec = self._spec
         assert spec is not None
         if self._backend == "qp":
             from drhc_env.models import LTIModel
 
-            assert isinstance(spec.model, LTIModel)
-            return CondensedQP(
-                spec, spec.model, self.P, pattern, self.settings.speed_sides, target_samples
+            model = spec.model
+            assert isinstance(model, LTIModel)
+            args: tuple[Any, ...] = (
+                spec,
+                model,
+                self.P,
+                pattern,
+                self.settings.speed_sides,
+                target_samples,
             )
+            return shared_problem(CondensedQP.cache_key(*args), lambda: CondensedQP(*args))
         from controllers.nlp import NonlinearProblem
 
-        return NonlinearProblem(spec, spec.model, self.P, pattern, self.settings, target_samples)
+        args = (spec, spec.model, self.P, pattern, self.settings, target_samples)
+        return shared_problem(NonlinearProblem.cache_key(*args), lambda: NonlinearProblem(*args))
 
     def _fallback(self, x0: np.ndarray, xc: np.ndarray) -> Solution:
         """Eq. 6.8a: the previous inputs shifted by one step, the terminal law appended."""

@@ -38,7 +38,7 @@ A failed solve never raises: it returns ``Solution(success=False)`` and
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
@@ -361,6 +361,18 @@ class ShootingNLP:
         """Forget the warm start (the next solve starts cold)."""
         self._warm = None
 
+    def clone(self) -> Self:
+        """A copy sharing the built NLP and its CasADi functions (:mod:`controllers.problem_cache`).
+
+        The copy has its own warm start and counters.
+        """
+        twin = object.__new__(type(self))  # not copy.copy: that drops solvers (pickle state)
+        twin.__dict__.update(self.__dict__)
+        twin._warm = None
+        twin.rescues = 0
+        twin.last_stats = {}
+        return twin
+
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state.update(_solver=None, _rescue=None, _step=None, _sim={})  # rebuilt on first solve
@@ -390,6 +402,22 @@ class NonlinearProblem(ShootingNLP):
     pattern); they are rebuilt from (spec, P, pattern) on the first solve after unpickling. The
     warm start is kept, so an unpickled problem continues with identical iterates.
     """
+
+    @staticmethod
+    def cache_key(
+        spec: AgentSpec,
+        model: VehicleModel,
+        p: np.ndarray,
+        pattern: tuple[LeaderTerm, ...],
+        settings: Any,
+        target_samples: int = 1,
+    ) -> tuple[Any, ...]:
+        """Everything the build reads (the key of :mod:`controllers.problem_cache`)."""
+        solver = str(getattr(settings, "nlp_solver", "sqpmethod"))
+        return (
+            "NonlinearProblem", model, spec.dt, spec.horizon_steps, spec.Q, spec.R, spec.S,
+            np.asarray(p, dtype=float), pattern, solver, target_samples,
+        )  # fmt: skip
 
     def __init__(
         self,

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.boxqp import BoxQP
+from controllers.boxqp import BoxQP, BoxSets
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks, theta_layout
 from drhc_env.models import LTIModel
 from drhc_env.spec import AgentSpec
@@ -222,8 +222,45 @@ class CondensedQP:
             samples = len(self._vel_z) // 2
             self._c_z = np.vstack([face @ self._vel_z[2 * i : 2 * i + 2] for i in range(samples)])
             self._c_t = np.vstack([face @ self._vel_t[2 * i : 2 * i + 2] for i in range(samples)])
-        self._solver: Any = None
+        # Built on first use and shared by every clone: DAQP's CasADi function, H⁻¹ (box QP).
+        self._shared: dict[str, Any] = {"solver": None, "box_qp": None}
         self._warm: dict[str, np.ndarray] | None = None
+        self._box_sets: BoxSets | None = None
+
+    @staticmethod
+    def cache_key(
+        spec: AgentSpec,
+        model: LTIModel,
+        p: np.ndarray,
+        pattern: tuple[LeaderTerm, ...],
+        speed_sides: int = 16,
+        target_samples: int = 1,
+    ) -> tuple[Any, ...]:
+        """Everything the build reads (the key of :mod:`controllers.problem_cache`)."""
+        return (
+            "CondensedQP", model, spec.dt, spec.horizon_steps, spec.Q, spec.R, spec.S,
+            np.asarray(p, dtype=float), pattern, speed_sides, target_samples,
+        )  # fmt: skip
+
+    def clone(self) -> CondensedQP:
+        """A copy sharing the built matrices and solvers (:mod:`controllers.problem_cache`).
+
+        The matrices are never written; the copy has its own warm starts.
+        """
+        twin = object.__new__(type(self))  # not copy.copy: that drops solvers (pickle state)
+        twin.__dict__.update(self.__dict__)
+        twin._warm = None
+        twin._box_sets = None
+        return twin
+
+    @property
+    def _solver(self) -> Any:
+        """DAQP for this problem (built on the first constrained solve, shared by clones)."""
+        return self._shared["solver"]
+
+    @_solver.setter
+    def _solver(self, solver: Any) -> None:
+        self._shared["solver"] = solver
 
     def _affine_block(
         self,
@@ -326,8 +363,6 @@ class CondensedQP:
         np.minimum(ubz[:k], np.asarray(own_box[1]).ravel(), out=ubz[:k])
         return lbz, ubz
 
-    _box_qp: BoxQP | None = None
-
     def _solve_box(
         self,
         z_star: np.ndarray,
@@ -340,14 +375,19 @@ class CondensedQP:
         (:class:`~controllers.boxqp.BoxQP`, warm-started from this problem's last active sets)
         costs a few small solves where DAQP costs milliseconds.
         """
-        if self._box_qp is None:
-            self._box_qp = BoxQP(self._h)
-        z = self._box_qp.solve(z_star, *bounds)
-        if z is None or (vel_theta is not None and not within_speed(self, z, vel_theta)):
+        box_qp: BoxQP | None = self._shared["box_qp"]
+        if box_qp is None:
+            box_qp = self._shared["box_qp"] = BoxQP(self._h)
+        found = box_qp.solve(z_star, *bounds, sets=self._box_sets)
+        if found is None:
+            return None
+        z, self._box_sets = found
+        if vel_theta is not None and not within_speed(self, z, vel_theta):
             return None
         return z
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state["_solver"] = None  # rebuilt on the first constrained solve after unpickling
+        # DAQP is rebuilt on the first constrained solve after unpickling
+        state["_shared"] = {**self._shared, "solver": None}
         return state

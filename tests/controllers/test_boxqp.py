@@ -59,7 +59,8 @@ def test_dual_form_agrees_with_the_primal_form_and_daqp(seed: int) -> None:
     h, c, lo, hi = _random_box_qp(seed)
     z_star = np.linalg.solve(h, -c)
     primal = solve_box_qp(h, c, lo, hi, z_star, max_iter=100)
-    dual = BoxQP(h).solve(z_star, lo, hi, max_iter=100)
+    found = BoxQP(h).solve(z_star, lo, hi, max_iter=100)
+    dual = None if found is None else found[0]
     ref = _daqp(h, c, lo, hi)
     for z in (primal, dual):
         if z is not None:  # the iteration may cycle (seeds 0-2); then both forms say so
@@ -72,20 +73,20 @@ def test_dual_form_warm_starts_from_the_last_active_sets() -> None:
     # starts from the first one's active sets and still returns the optimum.
     h, c, lo, hi = _random_box_qp(3)
     qp = BoxQP(h)
-    first = qp.solve(np.linalg.solve(h, -c), lo, hi)
-    assert first is not None and qp.sets is not None
-    at_l, at_u = qp.sets
+    found = qp.solve(np.linalg.solve(h, -c), lo, hi)
+    assert found is not None
+    first, (at_l, at_u) = found
     np.testing.assert_array_equal(at_l, np.isclose(first, lo) & (first < 0))
     np.testing.assert_array_equal(at_u, np.isclose(first, hi) & (first > 0))
     c2 = c + np.random.default_rng(9).normal(size=len(c))
-    second = qp.solve(np.linalg.solve(h, -c2), lo, hi)
-    assert second is not None
-    np.testing.assert_allclose(second, _daqp(h, c2, lo, hi), atol=1e-6)
+    found2 = qp.solve(np.linalg.solve(h, -c2), lo, hi, sets=(at_l, at_u))
+    assert found2 is not None
+    np.testing.assert_allclose(found2[0], _daqp(h, c2, lo, hi), atol=1e-6)
     # A stale start from an unrelated problem is recovered from (cold restart), not trusted.
-    qp.sets = (np.ones(len(c), dtype=bool), np.zeros(len(c), dtype=bool))
-    again = qp.solve(np.linalg.solve(h, -c2), lo, hi)
+    stale = (np.ones(len(c), dtype=bool), np.zeros(len(c), dtype=bool))
+    again = qp.solve(np.linalg.solve(h, -c2), lo, hi, sets=stale)
     assert again is not None
-    np.testing.assert_allclose(again, second, atol=1e-9)
+    np.testing.assert_allclose(again[0], found2[0], atol=1e-9)
 
 
 def test_dual_form_checks_the_gradient_when_the_inverse_is_inexact() -> None:
