@@ -10,9 +10,10 @@ and repeated; the figures are medians over the repeats. The tube radii cost noth
 Measured per episode:
 
 * ``controller_s``: the time in every ``act()`` call of the fleet — the online overhead the
-  target is about. It includes building each coupling pattern's QP the first time it is seen
-  (both controllers build the same problems);
-* ``build_s``: that build time alone, and ``controller_s_without_builds``;
+  target is about;
+* ``build_s``: the part of it spent getting each coupling pattern's problem the first time the
+  controller sees it: a clone of the process's shared problem (:mod:`controllers.problem_cache`;
+  the untimed first episode builds them), and ``controller_s_without_builds``;
 * ``episode_wall_s``: the whole closed loop (env, network and diagnosis included).
 """
 
