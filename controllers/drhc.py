@@ -43,8 +43,9 @@ class DRHCController:
         solver_failures: Failed solves since the last reset (each replaced by the fallback).
         solves: Problems solved since the last reset.
         constrained_solves: Solves whose unconstrained optimum was infeasible.
-        build_seconds: Wall time spent building problems since the last reset (each coupling
-            pattern is built the first time it is seen, inside :meth:`act`).
+        build_seconds: Wall time spent getting problems since the last reset, inside
+            :meth:`act` the first time a coupling pattern is seen (a clone of the process's
+            shared problem, or its first build: :mod:`controllers.problem_cache`).
     """
 
     name: ClassVar[str] = "delayed_drhc"

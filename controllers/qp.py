@@ -79,9 +79,8 @@ def solve_constrained(
     ``qp`` provides the Hessian ``_h``, gradient map ``_g`` (gradient = H z + G θ), the boxes
     ``lbz``/``ubz`` (or ``bounds`` instead), the speed polygon ``_c_z``, ``_c_t`` (on
     θ[``_t_cols``]), ``_poly_rhs`` (if ``_speed_bounded``) and the slots ``_solver`` and
-    ``_warm``. DAQP (dense
-    active set) is as fast as qpOASES on these problems and prints nothing. Never raises: a
-    failure returns ``(NaN…, False)``.
+    ``_warm``. DAQP (dense active set) is as fast as qpOASES on these problems and prints
+    nothing. Never raises: a failure returns ``(NaN…, False)``.
     """
     import casadi as ca
 
