@@ -33,15 +33,28 @@ def cooperation_cost(log: EpisodeLog) -> np.ndarray:
     on the plan samples (spacing δ). The thesis writes (6.2) without r^{ij}; the offsets are the
     formation's, so a perfect formation costs zero.
     """
+    out: np.ndarray = link_cooperation(log).sum(axis=1)
+    return out
+
+
+def vehicle_cooperation(log: EpisodeLog) -> np.ndarray:
+    """I^i(t_k) per step and vehicle (K, N_v): :func:`cooperation_cost` before the sum over i."""
+    follower_of_link = np.eye(log.states.shape[1])[log.links[0]]  # (links, N_v) one-hot
+    out: np.ndarray = link_cooperation(log) @ follower_of_link
+    return out
+
+
+def link_cooperation(log: EpisodeLog) -> np.ndarray:
+    """The integral of eq. 6.2 per step and link i ← j (K, links), trapezoidal on the plans."""
     recv, send, offset = log.links
     plans = log.plans[: log.steps]
     if plans.size == 0 or len(recv) == 0:
-        return np.zeros(log.steps)
+        return np.zeros((log.steps, len(recv)))
     d = plans[:, recv] - plans[:, send] - offset[None, :, None, :]
     per = ((d @ log.S) * d).sum(axis=-1)  # (K, links, N + 1)
     w = np.full(per.shape[-1], log.dt)
     w[[0, -1]] *= 0.5
-    out: np.ndarray = (per @ w).sum(axis=1)
+    out: np.ndarray = per @ w
     return out
 
 

@@ -35,24 +35,11 @@ from typing import Any
 import numpy as np
 
 import drhc_env
+from drhc_env.metrics import vehicle_cooperation
 
 THESIS = {"equal_average": 1736.6, "mismatch_average": 1537.0}
 """Fig. 7.7's averages of vehicle 2's cost (the thesis does not give its waypoints or costs)."""
 ALLOCATORS = ("equal", "mismatch")
-
-
-def per_vehicle_cooperation(result: drhc_env.EpisodeResult, env: Any) -> np.ndarray:
-    """I^i(t_k) per vehicle (K, N_v): coupling of the broadcast plans, as the metric of eq. 6.2."""
-    recv, send, offset = env.log.links
-    d = result.plans[:, recv] - result.plans[:, send] - offset[None, :, None, :]
-    per = ((d @ env.config.costs.S) * d).sum(axis=-1)
-    w = np.full(per.shape[-1], env.dt)
-    w[[0, -1]] *= 0.5
-    links = per @ w  # (K, links)
-    out = np.zeros((links.shape[0], env.n_vehicles))
-    for li, i in enumerate(recv):
-        out[:, i] += links[:, li]
-    return out
 
 
 def episode(seed: int, allocator: str, args: argparse.Namespace) -> dict[str, Any]:
@@ -79,7 +66,7 @@ def episode(seed: int, allocator: str, args: argparse.Namespace) -> dict[str, An
         allocs = lambda a: Logged(**settings)  # noqa: E731
     t0 = time.perf_counter()
     res = drhc_env.rollout(env, "delayed_drhc", seed=seed, allocators=allocs)
-    coop = per_vehicle_cooperation(res, env)
+    coop = vehicle_cooperation(env.log)
     arcs = env.graph.arc_array()
     v3 = [int(np.flatnonzero((arcs[:, 1] == 2) & (arcs[:, 0] == f))[0]) for f in (0, 1)]
     if v3_sigma:

@@ -10,6 +10,7 @@ import pytest
 
 import drhc_env
 from drhc_env.env import FleetParallelEnv
+from drhc_env.metrics import vehicle_cooperation
 
 METRIC_KEYS = {
     "steps", "dt", "formation_error_mean", "formation_error_max", "cooperation_cost_mean",
@@ -371,6 +372,14 @@ def test_cooperation_cost_by_hand() -> None:
         per_step.append(total)
     assert m["cooperation_cost_mean"] > 0
     assert m["cooperation_cost_mean"] == pytest.approx(np.mean(per_step), rel=1e-10)
+    # Per vehicle: each link's integral goes to its follower i (eq. 6.2's I^i).
+    per_vehicle = np.zeros((log.steps, env.n_vehicles))
+    for k in range(log.steps):
+        for i, j in leader_pairs(env):
+            d = log.plans[k][i] - log.plans[k][j] - r[i, j]
+            f = np.einsum("hi,ij,hj->h", d, s, d)
+            per_vehicle[k, i] += float(env.dt * (f.sum() - 0.5 * (f[0] + f[-1])))
+    np.testing.assert_allclose(vehicle_cooperation(log), per_vehicle, rtol=1e-10)
 
 
 # -- divergence -----------------------------------------------------------------------------
