@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 import drhc_env
-from drhc_env.controller import CONTROLLER_GROUP, registered
+from drhc_env.controller import CONTROLLER_GROUP, load_plugin
 
 TARGET_OVERHEAD = 0.20
 CONTROLLERS = ("delayed_drhc", "tube_drhc")
@@ -35,7 +35,7 @@ CONTROLLERS = ("delayed_drhc", "tube_drhc")
 def _episode(scenario: str, controller: str, duration: float | None) -> dict[str, float]:
     kw: dict[str, Any] = {} if duration is None else {"duration": duration}
     env = drhc_env.parallel_env(scenario, **kw)
-    cls = registered(CONTROLLER_GROUP)[controller].load()
+    cls = load_plugin(CONTROLLER_GROUP, "controller", controller)
     fleet = {a: cls() for a in env.possible_agents}
     t0 = time.perf_counter()
     res = drhc_env.rollout(env, fleet, seed=0)

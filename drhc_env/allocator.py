@@ -63,17 +63,7 @@ def load_allocator(name: str) -> Any:
         ControllerError: for an unknown name (the message lists the registered ones) or a
             plug-in that fails to load.
     """
-    eps = registry.registered(ALLOCATOR_GROUP)
-    if name not in eps:
-        known = ", ".join(sorted(eps)) or "none (install drhc-env with the 'mpc' extra)"
-        raise ControllerError(
-            f"unknown allocator {name!r}; registered allocators: {known}"
-            f" (plug-ins register under entry points {ALLOCATOR_GROUP!r})"
-        )
-    try:
-        return eps[name].load()
-    except Exception as e:
-        raise ControllerError(f"allocator {name!r} failed to load: {type(e).__name__}: {e}") from e
+    return registry.load_plugin(ALLOCATOR_GROUP, "allocator", name)
 
 
 def build_allocator(

@@ -114,6 +114,31 @@ def controller_names() -> list[str]:
     return sorted(registered(CONTROLLER_GROUP))
 
 
+def load_plugin(group: str, kind: str, name: str) -> Any:
+    """The class (or factory) registered as ``name`` in entry-point ``group``: one scan.
+
+    Args:
+        group: Entry-point group, e.g. :data:`CONTROLLER_GROUP`.
+        kind: What the group holds, for messages (``"controller"``, ``"allocator"``).
+        name: Registered name.
+
+    Raises:
+        ControllerError: for an unknown name (the message lists the registered ones) or a
+            plug-in that fails to load.
+    """
+    eps = registered(group)
+    if name not in eps:
+        known = ", ".join(sorted(eps)) or "none (install drhc-env with the 'mpc' extra)"
+        raise ControllerError(
+            f"unknown {kind} {name!r}; registered {kind}s: {known}"
+            f" (plug-ins register under entry points {group!r})"
+        )
+    try:
+        return eps[name].load()
+    except Exception as e:
+        raise ControllerError(f"{kind} {name!r} failed to load: {type(e).__name__}: {e}") from e
+
+
 def make_controller(name: str, spec: AgentSpec, seed: int | None = None, **settings: Any) -> Any:
     """Build the registered controller ``name`` for the vehicle of ``spec`` and reset it.
 
@@ -121,14 +146,7 @@ def make_controller(name: str, spec: AgentSpec, seed: int | None = None, **setti
         ControllerError: for an unknown name (the message lists the registered ones), bad
             settings, or a scenario the controller cannot handle.
     """
-    eps = registered(CONTROLLER_GROUP)
-    if name not in eps:
-        known = ", ".join(sorted(eps)) or "none (install drhc-env with the 'mpc' extra)"
-        raise ControllerError(f"unknown controller {name!r}; registered controllers: {known}")
-    try:
-        cls = eps[name].load()
-    except Exception as e:
-        raise ControllerError(f"controller {name!r} failed to load: {type(e).__name__}: {e}") from e
+    cls = load_plugin(CONTROLLER_GROUP, "controller", name)
     try:
         controller = cls(**settings)
     except TypeError as e:
