@@ -349,7 +349,8 @@ class CondensedQP:
                 z, success = solve_constrained(self, theta, "drhc_qp", bounds)
         nh, m = self.nh, self.m
         u = z[: nh * m].reshape(nh, m)
-        x = np.einsum("hij,j->hi", self._phi, x0) + self._gamma @ z[: nh * m]
+        flat = self._phi.reshape(-1, self.n) @ x0 + self._gamma.reshape(-1, nh * m) @ z[: nh * m]
+        x = flat.reshape(nh + 1, self.n)  # x_h = Φ_h x0 + Γ_h U (one product, not a batch)
         return Solution(u, x, success, constrained)
 
     def narrowed_bounds(
