@@ -27,6 +27,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
 from drhc_env.metrics import pair_distances
+from drhc_env.tube_boxes import tube_boxes
 
 if TYPE_CHECKING:
     from drhc_env.env import FleetParallelEnv
@@ -169,15 +170,14 @@ def _draw_tubes(ax: Axes, result: EpisodeResult, p: np.ndarray, colours: list[An
     tubes = result.tubes
     if tubes is None or not np.any(tubes > 0):
         return
-    from matplotlib.patches import Rectangle
+    from matplotlib.patches import Polygon
 
     every = max(1, len(tubes) // 12)
     for k in range(0, len(tubes), every):
-        for i in np.flatnonzero(np.any(tubes[k] > 0, axis=1)):
-            (ax_, ay_), (cx, cy) = tubes[k, i], p[k, i]
-            if np.isfinite(cx) and np.isfinite(cy):
-                ax.add_patch(Rectangle((cx - ax_, cy - ay_), 2 * ax_, 2 * ay_, fill=False,
-                                       edgecolor=colours[i], linewidth=0.6, alpha=0.5))  # fmt: skip
+        boxes, vehicles = tube_boxes(p[k], tubes[k])
+        for box, i in zip(boxes, vehicles, strict=True):
+            ax.add_patch(Polygon(box, closed=True, fill=False, edgecolor=colours[i],
+                                 linewidth=0.6, alpha=0.5))  # fmt: skip
 
 
 def _draw_faults(ax: Axes, env: FleetParallelEnv) -> None:
@@ -342,10 +342,8 @@ class _Panel:
         self.vehicles.set_offsets(np.nan_to_num(p, nan=np.inf))
         tubes = getattr(self.result, "tubes", None)
         if tubes is not None and len(tubes):
-            a = tubes[min(k, len(tubes) - 1)]
-            corners = np.array([[-1, -1], [1, -1], [1, 1], [-1, 1], [-1, -1]], dtype=float)
-            boxes = [p[i] + corners * a[i] for i in np.flatnonzero(np.any(a > 0, axis=1))]
-            self.tube_boxes.set_segments([b for b in boxes if np.all(np.isfinite(b))])
+            boxes, _ = tube_boxes(p, tubes[min(k, len(tubes) - 1)])
+            self.tube_boxes.set_segments(list(np.concatenate([boxes, boxes[:, :1]], axis=1)))
         self.targets.set_offsets(np.nan_to_num(self.tp[k], nan=np.inf))
         t = k * self.env.dt
         status = self.env.network.faults.status(t)

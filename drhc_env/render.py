@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from drhc_env.tube_boxes import tube_boxes
+
 HEALTHY_COLOUR = "#1f77b4"
 FAULTY_COLOUR = "#d62728"
 TARGET_COLOUR = "#2ca02c"
@@ -235,10 +237,7 @@ class FleetRenderer:
         if alpha is None:
             self._tubes.set_verts([])
             return
-        a = np.asarray(alpha, dtype=float).reshape(self._nv, 2)
-        show = finite & np.isfinite(a).all(axis=1) & (a > 0).any(axis=1)
-        corners = np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
-        boxes = xy[show, None, :] + corners[None] * a[show, None, :]
+        boxes, _ = tube_boxes(np.where(finite[:, None], xy, np.nan), alpha)
         self._tubes.set_verts(list(boxes))
 
     def _draw_plans(self, k: int) -> np.ndarray:
