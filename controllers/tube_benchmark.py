@@ -3,9 +3,11 @@
 Run by ``drhc-bench perf`` (entry point ``drhc_env.benchmarks: tubes``).
 
 Both controllers run the same tube_lti_6 episode (vehicle 2 fails at 5 s, d = 8), interleaved
-and repeated; the figures are medians over the repeats. The tube radii cost nothing online
-(Gramian/LMI once per process, built before the timing); what costs is the manoeuvrability box
-(5.31f), which makes some QPs constrained, and the tube bookkeeping of the involved vehicles.
+and repeated after one untimed episode each; the figures are medians over the repeats. The tube
+radii cost nothing online (Gramian/LMI once per process) and every problem is built in the
+untimed episodes (:mod:`controllers.problem_cache`), so this is the steady per-episode cost: the
+manoeuvrability box (5.31f), which makes some QPs constrained, and the tube bookkeeping of the
+involved vehicles.
 
 Measured per episode:
 
@@ -57,7 +59,8 @@ def tube_benchmark(
     """Median per-episode times of tube_drhc and delayed_drhc, and the overheads."""
     duration = 8.0 if quick else None
     repeats = 1 if quick else 5
-    _episode("tube_lti_6", "tube_drhc", 1.0)  # the tube radii, once (not part of the timing)
+    for name in CONTROLLERS:  # untimed: the tube radii and every problem get built once
+        _episode("tube_lti_6", name, duration)
     runs: dict[str, list[dict[str, float]]] = {name: [] for name in CONTROLLERS}
     for _ in range(repeats):
         for name in CONTROLLERS:
@@ -76,5 +79,6 @@ def tube_benchmark(
     for name, key in overheads.items():
         out[name] = tube[key] / base[key] - 1.0
     out["target_overhead"] = TARGET_OVERHEAD
-    out["target_met"] = bool(out["overhead_controller"] <= TARGET_OVERHEAD)
+    # --quick times one 8 s episode (3 s of fault): a smoke test, too short to judge the target
+    out["target_met"] = None if quick else bool(out["overhead_controller"] <= TARGET_OVERHEAD)
     return out

@@ -38,13 +38,12 @@ def test_perf_rejects_unknown_parts(capsys: pytest.CaptureFixture[str]) -> None:
 def test_tube_overhead_benchmark_reports_controller_and_wall_overheads() -> None:
     from controllers.tube_benchmark import TARGET_OVERHEAD, tube_benchmark
 
-    out = tube_benchmark(quick=True)
+    out = tube_benchmark()
     base, tube = out["delayed_drhc"], out["tube_drhc"]
     for run in (base, tube):
-        assert run["controller_s"] > run["build_s"] > 0  # both build problems inside act()
-        assert run["controller_s_without_builds"] == pytest.approx(
-            run["controller_s"] - run["build_s"]
-        )
+        assert run["controller_s"] > run["build_s"] > 0  # clones of the shared problems
+        # medians of each column (5 repeats): the difference of medians only approximately
+        assert 0 < run["controller_s_without_builds"] < run["controller_s"]
         assert run["episode_wall_s"] > run["controller_s"]  # the closed loop includes the env
     assert out["overhead_controller"] == pytest.approx(
         tube["controller_s"] / base["controller_s"] - 1
@@ -53,3 +52,6 @@ def test_tube_overhead_benchmark_reports_controller_and_wall_overheads() -> None
         tube["episode_wall_s"] / base["episode_wall_s"] - 1
     )
     assert out["target_met"] == (out["overhead_controller"] <= TARGET_OVERHEAD)
+    assert out["repeats"] == 5
+    # --quick is a smoke test (one 8 s episode): it does not judge the target
+    assert tube_benchmark(quick=True)["target_met"] is None
