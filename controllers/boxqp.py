@@ -138,11 +138,11 @@ class BoxQP:
         """The primal-dual active-set iteration from ``sets``: (z, A, ν, sets) or ``None``."""
         at_l, at_u = sets
         n = len(z_star)
-        nu = np.zeros(0)
         for _ in range(max_iter):
             act = (at_l | at_u).nonzero()[0]
             z = z_star.copy()
             mu = np.zeros(n)
+            nu = mu[:0]  # the multipliers of the active bounds (none yet)
             if len(act):
                 target = np.where(at_l[act], lower[act], upper[act])
                 rows = self.hinv[act]  # H⁻¹ is symmetric: its rows A are its columns A
