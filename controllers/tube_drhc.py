@@ -245,6 +245,7 @@ class TubeDRHC(DRHCController):
     def set_mu(self, mu: np.ndarray) -> None:
         """Use μ (m,) for the manoeuvrability box from now on (Alg. 5.4 lowers it per step)."""
         self.mu = mu
+        self._view_key = None  # the leader tubes depend on μ
         nh = len(self._u_lo)
         # μ on the overlap h = 0 … N − 2, and no bound beyond it (the last input is free in U)
         self._mu_rows = np.vstack([np.tile(mu, (nh - 1, 1)), np.full((1, len(mu)), np.inf)])
