@@ -134,3 +134,21 @@ def test_settings_are_validated_and_controller_pickles():
     ctrl.act(obs)
     clone = pickle.loads(pickle.dumps(ctrl))
     np.testing.assert_allclose(clone.act(obs)["u"], ctrl.act(obs)["u"])
+
+
+def test_tube_view_is_reused_only_while_the_fault_data_are_unchanged():
+    _env, spec, obs = _spec_and_obs()
+    ctrl = make_controller("tube_drhc", spec, 0, mu=0.5)
+    obs["diagnosed_faults"][1] = 1.0  # vehicle 1 believes its leader (vehicle 2) is faulty
+    obs["leader_mask"][0] = 1.0
+    obs["leader_ages"][0] = 8.0
+    first = ctrl.tube_view(obs)
+    assert first.involved and set(first.tubes) == {0} and first.offsets is not None
+    assert ctrl.tube_view({k: v.copy() for k, v in obs.items()}) is first  # same data
+    obs["leader_ages"][0] = 4.0  # a younger plan: a smaller tube
+    second = ctrl.tube_view(obs)
+    assert second is not first
+    assert np.all(second.tubes[0] < first.tubes[0])
+    ctrl.set_mu(np.full(2, 0.25))  # a new μ: new tables even for the same data
+    third = ctrl.tube_view(obs)
+    np.testing.assert_allclose(third.tubes[0], 0.5 * second.tubes[0])
