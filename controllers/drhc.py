@@ -21,7 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from controllers.cost import LeaderTerm, aligned_references, coupling_pattern, stack_theta
-from controllers.problem_cache import shared_problem
+from controllers.problem_cache import shared_build
 from controllers.qp import CondensedQP, Solution
 from controllers.settings import DRHCSettings
 from controllers.terminal import lyapunov_terminal_penalty
@@ -184,19 +184,14 @@ class DRHCController:
 
             model = spec.model
             assert isinstance(model, LTIModel)
-            args: tuple[Any, ...] = (
-                spec,
-                model,
-                self.P,
-                pattern,
-                self.settings.speed_sides,
-                target_samples,
+            return shared_build(
+                CondensedQP, spec, model, self.P, pattern, self.settings.speed_sides, target_samples
             )
-            return shared_problem(CondensedQP.cache_key(*args), lambda: CondensedQP(*args))
         from controllers.nlp import NonlinearProblem
 
-        args = (spec, spec.model, self.P, pattern, self.settings, target_samples)
-        return shared_problem(NonlinearProblem.cache_key(*args), lambda: NonlinearProblem(*args))
+        return shared_build(
+            NonlinearProblem, spec, spec.model, self.P, pattern, self.settings, target_samples
+        )
 
     def _fallback(self, x0: np.ndarray, xc: np.ndarray) -> Solution:
         """Eq. 6.8a: the previous inputs shifted by one step, the terminal law appended."""

@@ -403,22 +403,6 @@ class NonlinearProblem(ShootingNLP):
     warm start is kept, so an unpickled problem continues with identical iterates.
     """
 
-    @staticmethod
-    def cache_key(
-        spec: AgentSpec,
-        model: VehicleModel,
-        p: np.ndarray,
-        pattern: tuple[LeaderTerm, ...],
-        settings: Any,
-        target_samples: int = 1,
-    ) -> tuple[Any, ...]:
-        """Everything the build reads (the key of :mod:`controllers.problem_cache`)."""
-        solver = str(getattr(settings, "nlp_solver", "sqpmethod"))
-        return (
-            "NonlinearProblem", model, spec.dt, spec.horizon_steps, spec.Q, spec.R, spec.S,
-            np.asarray(p, dtype=float), pattern, solver, target_samples,
-        )  # fmt: skip
-
     def __init__(
         self,
         spec: AgentSpec,

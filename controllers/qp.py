@@ -226,21 +226,6 @@ class CondensedQP:
         self._warm: dict[str, np.ndarray] | None = None
         self._box_sets: BoxSets | None = None
 
-    @staticmethod
-    def cache_key(
-        spec: AgentSpec,
-        model: LTIModel,
-        p: np.ndarray,
-        pattern: tuple[LeaderTerm, ...],
-        speed_sides: int = 16,
-        target_samples: int = 1,
-    ) -> tuple[Any, ...]:
-        """Everything the build reads (the key of :mod:`controllers.problem_cache`)."""
-        return (
-            "CondensedQP", model, spec.dt, spec.horizon_steps, spec.Q, spec.R, spec.S,
-            np.asarray(p, dtype=float), pattern, speed_sides, target_samples,
-        )  # fmt: skip
-
     def clone(self) -> CondensedQP:
         """A copy sharing the built matrices and solvers (:mod:`controllers.problem_cache`).
 

@@ -45,14 +45,12 @@ def test_a_different_build_input_gets_its_own_problem() -> None:
     env = parallel_env("formation_lti_3")
     problem_cache.clear_problems()
     args = _qp_args(env)
-    first = problem_cache.shared_problem(CondensedQP.cache_key(*args), lambda: CondensedQP(*args))
-    again = problem_cache.shared_problem(CondensedQP.cache_key(*args), lambda: CondensedQP(*args))
+    first = problem_cache.shared_build(CondensedQP, *args)
+    again = problem_cache.shared_build(CondensedQP, *args)
     assert problem_cache.cached_problems() == 1
     assert again is not first and again._k is first._k  # a clone sharing the matrices
     other = _qp_args(env, Q=2.0 * env.agent_spec("vehicle_1").Q)
-    changed = problem_cache.shared_problem(
-        CondensedQP.cache_key(*other), lambda: CondensedQP(*other)
-    )
+    changed = problem_cache.shared_build(CondensedQP, *other)
     assert problem_cache.cached_problems() == 2
     assert not np.allclose(changed._k, first._k)
 
