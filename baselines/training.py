@@ -10,6 +10,7 @@ under ``tensorboard_log`` and SB3's progress bar. The saved zip carries the meta
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -247,6 +248,19 @@ def train_allocator(cfg: AllocatorTrainConfig) -> TrainResult:
         "spec": spec_signature(spec, "allocator"),
     }
     return _learn_and_save(cfg, norm, "ppo_allocator", cfg.out, metadata)
+
+
+def train_from_command_line(
+    cls: type[Any], train: Callable[[Any], TrainResult], argv: list[str] | None = None
+) -> TrainResult:
+    """What ``scripts/train_*.py`` do: parse ``cls``'s options, train, print where it went."""
+    result = train(config_from_args(cls, argv))
+    print(
+        f"saved {result.model_path} ({result.model_path.stat().st_size / 1e3:.0f} kB):"
+        f" {result.agent_steps} agent-steps in {result.seconds:.1f} s"
+        f" = {result.agent_steps_per_s:.0f} agent-steps/s"
+    )
+    return result
 
 
 def config_from_args(cls: type[Any], argv: list[str] | None = None) -> Any:

@@ -15,18 +15,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from baselines.training import AllocatorTrainConfig, config_from_args, train_allocator
-
-
-def main() -> None:
-    cfg = config_from_args(AllocatorTrainConfig)
-    result = train_allocator(cfg)
-    print(
-        f"saved {result.model_path} ({result.model_path.stat().st_size / 1e3:.0f} kB):"
-        f" {result.agent_steps} agent-steps in {result.seconds:.1f} s"
-        f" = {result.agent_steps_per_s:.0f} agent-steps/s"
-    )
-
+from baselines.training import AllocatorTrainConfig, train_allocator, train_from_command_line
 
 if __name__ == "__main__":
-    main()
+    train_from_command_line(AllocatorTrainConfig, train_allocator)

@@ -15,18 +15,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from baselines.training import ControllerTrainConfig, config_from_args, train_controller
-
-
-def main() -> None:
-    cfg = config_from_args(ControllerTrainConfig)
-    result = train_controller(cfg)
-    print(
-        f"saved {result.model_path} ({result.model_path.stat().st_size / 1e3:.0f} kB):"
-        f" {result.agent_steps} agent-steps in {result.seconds:.1f} s"
-        f" = {result.agent_steps_per_s:.0f} agent-steps/s"
-    )
-
+from baselines.training import ControllerTrainConfig, train_controller, train_from_command_line
 
 if __name__ == "__main__":
-    main()
+    train_from_command_line(ControllerTrainConfig, train_controller)
