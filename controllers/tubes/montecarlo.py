@@ -29,20 +29,13 @@ def lti_delay_deviations(
     sub: int = 10,
 ) -> np.ndarray:
     """Position deviations |Δξ(t)| (samples, delay·sub + 1, p) over [0, d δ] (eq. 5.12)."""
-    h = dt / sub
-    ad, bd = zoh_matrices(model.A, model.B, h)
     pieces = delay * sub
     bound = delay * np.asarray(mu, dtype=float)
     du = rng.uniform(-1.0, 1.0, size=(samples, pieces, model.m))
     bang = rng.random(samples) < 0.5
     du[bang] = np.sign(du[bang])
     du *= bound
-    x = np.zeros((samples, model.n))
-    out = np.zeros((samples, pieces + 1, len(model.position_index)))
-    for k in range(pieces):
-        x = x @ ad.T + du[:, k] @ bd.T
-        out[:, k + 1] = x[:, list(model.position_index)]
-    res: np.ndarray = np.abs(out)
+    res: np.ndarray = np.abs(_lti_positions(model, dt / sub, du))
     return res
 
 
@@ -56,17 +49,25 @@ def lti_energy_endpoints(
 ) -> np.ndarray:
     """Positions (samples, p) at t = T from x(0) = 0 under inputs with ∫u′u dt = β (Fig. 5.14)."""
     h = horizon / pieces
-    ad, bd = zoh_matrices(model.A, model.B, h)
     u = rng.normal(size=(samples, pieces, model.m))
     # Smooth half of them (random low-frequency inputs reach further than white noise).
     smooth = rng.random(samples) < 0.5
     u[smooth] = np.cumsum(u[smooth], axis=1)
     energy = (u**2).sum(axis=(1, 2)) * h
     u *= np.sqrt(beta / energy)[:, None, None]
+    out: np.ndarray = _lti_positions(model, h, u)[:, -1]
+    return out
+
+
+def _lti_positions(model: LTIModel, h: float, u: np.ndarray) -> np.ndarray:
+    """Positions (samples, pieces + 1, p) from x(0) = 0 under piecewise-constant u (ZOH, step h)."""
+    ad, bd = zoh_matrices(model.A, model.B, h)
+    samples, pieces, _ = u.shape
     x = np.zeros((samples, model.n))
+    out = np.zeros((samples, pieces + 1, len(model.position_index)))
     for k in range(pieces):
         x = x @ ad.T + u[:, k] @ bd.T
-    out: np.ndarray = x[:, list(model.position_index)]
+        out[:, k + 1] = x[:, list(model.position_index)]
     return out
 
 
