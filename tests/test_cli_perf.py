@@ -42,6 +42,8 @@ def test_tube_overhead_benchmark_reports_controller_and_wall_overheads() -> None
     base, tube = out["delayed_drhc"], out["tube_drhc"]
     for run in (base, tube):
         assert run["controller_s"] > run["build_s"] > 0  # clones of the shared problems
+        # every problem was built in the untimed episodes: the timing is the steady cost
+        assert run["build_s"] < 0.1 * run["controller_s"]
         # medians of each column (5 repeats): the difference of medians only approximately
         assert 0 < run["controller_s_without_builds"] < run["controller_s"]
         assert run["episode_wall_s"] > run["controller_s"]  # the closed loop includes the env
@@ -53,5 +55,9 @@ def test_tube_overhead_benchmark_reports_controller_and_wall_overheads() -> None
     )
     assert out["target_met"] == (out["overhead_controller"] <= TARGET_OVERHEAD)
     assert out["repeats"] == 5
-    # --quick is a smoke test (one 8 s episode): it does not judge the target
-    assert tube_benchmark(quick=True)["target_met"] is None
+    # --quick is a smoke test (one 8 s episode): it does not judge the target, and its one timed
+    # episode of each controller comes after the untimed ones that built every problem
+    quick = tube_benchmark(quick=True)
+    assert quick["target_met"] is None
+    for name in ("delayed_drhc", "tube_drhc"):
+        assert quick[name]["build_s"] < 0.1 * quick[name]["controller_s"]
