@@ -24,7 +24,7 @@ from controllers.cost import LeaderTerm, aligned_references, coupling_pattern, s
 from controllers.problem_cache import shared_build
 from controllers.qp import CondensedQP, Solution
 from controllers.settings import DRHCSettings
-from controllers.terminal import lyapunov_terminal_penalty
+from controllers.terminal import shared_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.spec import AgentSpec
 
@@ -78,7 +78,7 @@ class DRHCController:
         a, b = model.linearize(zero_x, zero_u)
         neighbours = len(spec.leaders) + len(spec.followers)
         try:
-            p_lyap, k_gain, _ = lyapunov_terminal_penalty(a, b, spec.Q, spec.R, spec.S, neighbours)
+            p_lyap, k_gain, _ = shared_terminal_penalty(a, b, spec.Q, spec.R, spec.S, neighbours)
         except (ValueError, np.linalg.LinAlgError):
             # Not stabilizable at the origin (e.g. the hovercraft cannot push sideways at rest):
             # no Lyapunov P; the scenario must give one, and the terminal law is u = 0.

@@ -8,6 +8,8 @@ Q̃ = Q + K′RK + (N_l + N_f) S.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from scipy.linalg import solve_continuous_are, solve_continuous_lyapunov
 
@@ -62,3 +64,40 @@ def lyapunov_terminal_penalty(
     p = solve_continuous_lyapunov(a_tilde.T, -q_tilde)
     p = 0.5 * (p + p.T)
     return p, k, alpha
+
+
+_PENALTIES: dict[tuple[Any, ...], tuple[np.ndarray, np.ndarray, float] | Exception] = {}
+_MAX_PENALTIES = 256
+
+
+def shared_terminal_penalty(
+    a: np.ndarray,
+    b: np.ndarray,
+    q: np.ndarray,
+    r: np.ndarray,
+    s: np.ndarray | None = None,
+    n_neighbours: int = 0,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`lyapunov_terminal_penalty` with its default decay and gain, solved once per input.
+
+    Every controller reset needs it and every episode resets its controllers; a CARE and a
+    Lyapunov equation cost ~3 ms. P and K come back read-only; a model that cannot be stabilized
+    raises the same error every time.
+    """
+    arrays = [np.asarray(x, dtype=float) for x in (a, b, q, r, *(() if s is None else (s,)))]
+    key = (*((x.shape, x.tobytes()) for x in arrays), s is None, int(n_neighbours))
+    hit = _PENALTIES.get(key)
+    if hit is None:
+        try:
+            p, k, alpha = lyapunov_terminal_penalty(a, b, q, r, s, n_neighbours)
+            p.setflags(write=False)
+            k.setflags(write=False)
+            hit = (p, k, alpha)
+        except (ValueError, np.linalg.LinAlgError) as e:
+            hit = e
+        if len(_PENALTIES) >= _MAX_PENALTIES:
+            _PENALTIES.clear()
+        _PENALTIES[key] = hit
+    if isinstance(hit, Exception):
+        raise type(hit)(*hit.args)
+    return hit

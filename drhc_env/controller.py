@@ -146,7 +146,19 @@ def make_controller(name: str, spec: AgentSpec, seed: int | None = None, **setti
         ControllerError: for an unknown name (the message lists the registered ones), bad
             settings, or a scenario the controller cannot handle.
     """
-    cls = load_plugin(CONTROLLER_GROUP, "controller", name)
+    return build_controller(
+        load_plugin(CONTROLLER_GROUP, "controller", name), name, spec, seed, **settings
+    )
+
+
+def build_controller(
+    cls: Any, name: str, spec: AgentSpec, seed: int | None = None, **settings: Any
+) -> Any:
+    """Construct ``cls(**settings)`` as controller ``name`` and reset it for ``spec``.
+
+    Raises:
+        ControllerError: for settings the plug-in rejects, or a scenario it cannot handle.
+    """
     try:
         controller = cls(**settings)
     except TypeError as e:

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from drhc_env.allocator import build_allocator, load_allocator
-from drhc_env.controller import make_controller
+from drhc_env.controller import CONTROLLER_GROUP, build_controller, load_plugin
 from drhc_env.env import FleetParallelEnv
 from drhc_env.metrics import episode_metrics
 
@@ -119,10 +119,13 @@ def make_policies(
 
     ``policies`` is a registered name, a factory ``agent -> controller`` or a mapping.
     """
+    cls = (  # one registry scan for the fleet
+        load_plugin(CONTROLLER_GROUP, "controller", policies) if isinstance(policies, str) else None
+    )
 
     def named(a: str, i: int) -> Any:
         assert isinstance(policies, str)
-        return make_controller(policies, env.agent_spec(a), seed + i, **settings)
+        return build_controller(cls, policies, env.agent_spec(a), seed + i, **settings)
 
     return _per_agent(env, policies, seed, named, "policies")
 

@@ -38,7 +38,7 @@ from controllers.allocators.bound import (
 )
 from controllers.allocators.equal import equal_shares
 from controllers.allocators.problem71 import Problem71, shares_for_delays
-from controllers.terminal import lyapunov_terminal_penalty
+from controllers.terminal import shared_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.network.bandwidth import delivery_steps
 from drhc_env.spec import AgentSpec
@@ -124,7 +124,7 @@ class MismatchAllocator:
         p = spec.P
         if p is None:
             try:
-                p = lyapunov_terminal_penalty(a, b, spec.Q, spec.R, spec.S, n_lead)[0]
+                p = shared_terminal_penalty(a, b, spec.Q, spec.R, spec.S, n_lead)[0]
             except (ValueError, np.linalg.LinAlgError):  # not stabilizable: no terminal term
                 p = np.zeros((model.n, model.n))
         follower = FollowerModel(a, b, spec.Q, spec.R, spec.S, p, n_lead, dt, spec.horizon)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from controllers.terminal import lqr_gain, lyapunov_terminal_penalty
+from controllers.terminal import lqr_gain, lyapunov_terminal_penalty, shared_terminal_penalty
 from drhc_env.models import DampedDoubleIntegrator
 
 Q = np.eye(4)
@@ -120,3 +120,25 @@ def test_report_thesis_p_versus_lyapunov_p(ab):
             assert eig.max() > 0  # the inequality fails
             assert m[0, 0] == pytest.approx(2 * a_decay * THESIS_P[0, 0] + q_tilde[0, 0])
             assert m[0, 0] >= 1.0
+
+
+def test_shared_penalty_is_solved_once_and_read_only(ab):
+    a, b = ab
+    p, k, alpha = shared_terminal_penalty(a, b, Q, R, S, 2)
+    want = lyapunov_terminal_penalty(a, b, Q, R, S, 2)
+    np.testing.assert_array_equal(p, want[0])
+    np.testing.assert_array_equal(k, want[1])
+    assert alpha == want[2]
+    again = shared_terminal_penalty(a.copy(), b.copy(), Q.copy(), R.copy(), S.copy(), 2)
+    assert again[0] is p  # the same inputs: no second solve
+    assert not p.flags.writeable and not k.flags.writeable
+    other = shared_terminal_penalty(a, b, Q, R, S, 3)  # more neighbours: a larger P (Lemma 6.1)
+    assert np.all(np.linalg.eigvalsh(other[0] - p) > 0)
+
+
+def test_shared_penalty_repeats_the_error_of_an_unstabilizable_model(ab):
+    a, _ = ab
+    b = np.zeros((4, 2))  # no input reaches the states: no stabilizing gain
+    for _ in range(2):  # the remembered failure raises again
+        with pytest.raises((ValueError, np.linalg.LinAlgError)):
+            shared_terminal_penalty(a, b, Q, R)
