@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from controllers.boxqp import BoxQP, BoxSets
+from controllers.boxqp import ActiveSet, BoxQP
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks, theta_layout
 from drhc_env.models import LTIModel
 from drhc_env.spec import AgentSpec
@@ -62,9 +62,16 @@ def satisfies_bounds(qp: Any, z: np.ndarray, theta: np.ndarray, tol: float = 1e-
     return not qp._speed_bounded or within_speed(qp, z, qp._vel_t @ theta[qp._t_cols])
 
 
+_HALF_SQRT2 = math.sqrt(0.5)
+
+
 def within_speed(qp: Any, z: np.ndarray, vel_theta: np.ndarray) -> bool:
     """Whether every predicted planar speed of z is ≤ v_max (``vel_theta`` = vel_t θ)."""
-    v = (qp._vel_z @ z + vel_theta).reshape(-1, 2)
+    v = qp._vel_z @ z
+    v += vel_theta
+    if max(v.max(initial=0.0), -v.min(initial=0.0)) <= qp.vmax * _HALF_SQRT2:
+        return True  # both components ≤ v_max/√2: the planar speed is ≤ v_max (the usual case)
+    v = v.reshape(-1, 2)
     return bool((np.einsum("ij,ij->i", v, v) <= qp.vmax**2 * (1 + 1e-9)).all())
 
 
@@ -224,7 +231,8 @@ class CondensedQP:
         # Built on first use and shared by every clone: DAQP's CasADi function, H⁻¹ (box QP).
         self._shared: dict[str, Any] = {"solver": None, "box_qp": None}
         self._warm: dict[str, np.ndarray] | None = None
-        self._box_sets: BoxSets | None = None
+        self._box_sets: ActiveSet | None = None
+        self._bounds_buffer = (self.lbz.copy(), self.ubz.copy())  # per solve (own box, 5.31f)
 
     def clone(self) -> CondensedQP:
         """A copy sharing the built matrices and solvers (:mod:`controllers.problem_cache`).
@@ -235,6 +243,7 @@ class CondensedQP:
         twin.__dict__.update(self.__dict__)
         twin._warm = None
         twin._box_sets = None
+        twin._bounds_buffer = (self.lbz.copy(), self.ubz.copy())
         return twin
 
     @property
@@ -319,10 +328,10 @@ class CondensedQP:
                 5.31f); ``None`` leaves the problem as built.
         """
         z = self._k @ theta
-        bounds = (self.lbz, self.ubz) if own_box is None else self.narrowed_bounds(own_box)
+        bounds = (self.lbz, self.ubz) if own_box is None else self._narrow(own_box)
         vel_theta = self._vel_t @ theta[self._t_cols] if self._speed_bounded else None
-        lbz, ubz = bounds
-        constrained = bool((z < lbz - 1e-9).any() or (z > ubz + 1e-9).any()) or (
+        # the largest bound violation (one pass over z), then the speed bound
+        constrained = bool(np.maximum(bounds[0] - z, z - bounds[1]).max(initial=0.0) > 1e-9) or (
             vel_theta is not None and not within_speed(self, z, vel_theta)
         )
         success = True
@@ -342,10 +351,15 @@ class CondensedQP:
         self, own_box: tuple[np.ndarray, np.ndarray]
     ) -> tuple[np.ndarray, np.ndarray]:
         """(lbz, ubz) with the own inputs' bounds intersected with ``own_box`` (each (N, m))."""
+        lbz, ubz = self._narrow(own_box)
+        return lbz.copy(), ubz.copy()
+
+    def _narrow(self, own_box: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`narrowed_bounds` in this problem's own buffers, valid until the next solve."""
         k = self.nh * self.m
-        lbz, ubz = self.lbz.copy(), self.ubz.copy()
-        np.maximum(lbz[:k], np.asarray(own_box[0]).ravel(), out=lbz[:k])
-        np.minimum(ubz[:k], np.asarray(own_box[1]).ravel(), out=ubz[:k])
+        lbz, ubz = self._bounds_buffer
+        np.maximum(self.lbz[:k], np.asarray(own_box[0]).reshape(-1), out=lbz[:k])
+        np.minimum(self.ubz[:k], np.asarray(own_box[1]).reshape(-1), out=ubz[:k])
         return lbz, ubz
 
     def _solve_box(

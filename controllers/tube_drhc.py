@@ -239,7 +239,13 @@ class TubeDRHC(DRHCController):
         self._u_lo = np.tile(spec.model.u_min, (spec.horizon_steps, 1))
         self._u_hi = np.tile(spec.model.u_max, (spec.horizon_steps, 1))
         self._n_followers = len(spec.followers)
-        self._pos = np.array(spec.model.position_index)
+        first, second = spec.model.position_index
+        # a basic slice when possible: plan[:, pos] is then a view (the monitor keeps it)
+        self._pos: slice | np.ndarray = (
+            slice(first, second + 1, second - first)
+            if second > first
+            else np.array(spec.model.position_index)
+        )
         self.set_mu(self.mu)
 
     def set_mu(self, mu: np.ndarray) -> None:
@@ -256,9 +262,10 @@ class TubeDRHC(DRHCController):
         if prev is None or not np.isfinite(prev.u).all():
             return None
         ahead = np.concatenate((prev.u[1:], prev.u[-1:]))  # u_{t_{k-1}}(t_k + hδ); last: any
-        return np.maximum(self._u_lo, ahead - self._mu_rows), np.minimum(
-            self._u_hi, ahead + self._mu_rows
-        )
+        lower, upper = ahead - self._mu_rows, ahead + self._mu_rows
+        np.maximum(lower, self._u_lo, out=lower)
+        np.minimum(upper, self._u_hi, out=upper)
+        return lower, upper
 
     def _alpha_now(
         self, obs: Mapping[str, np.ndarray], tubes: Mapping[int, np.ndarray]

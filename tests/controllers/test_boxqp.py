@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -75,15 +77,15 @@ def test_dual_form_warm_starts_from_the_last_active_sets() -> None:
     qp = BoxQP(h)
     found = qp.solve(np.linalg.solve(h, -c), lo, hi)
     assert found is not None
-    first, (at_l, at_u) = found
-    np.testing.assert_array_equal(at_l, np.isclose(first, lo) & (first < 0))
-    np.testing.assert_array_equal(at_u, np.isclose(first, hi) & (first > 0))
+    first, sets = found
+    np.testing.assert_array_equal(sets.at_lower, np.isclose(first, lo) & (first < 0))
+    np.testing.assert_array_equal(sets.at_upper, np.isclose(first, hi) & (first > 0))
     c2 = c + np.random.default_rng(9).normal(size=len(c))
-    found2 = qp.solve(np.linalg.solve(h, -c2), lo, hi, sets=(at_l, at_u))
+    found2 = qp.solve(np.linalg.solve(h, -c2), lo, hi, sets=sets)
     assert found2 is not None
     np.testing.assert_allclose(found2[0], _daqp(h, c2, lo, hi), atol=1e-6)
     # A stale start from an unrelated problem is recovered from (cold restart), not trusted.
-    stale = (np.ones(len(c), dtype=bool), np.zeros(len(c), dtype=bool))
+    stale = qp.active_set(np.ones(len(c), dtype=bool), np.zeros(len(c), dtype=bool))
     again = qp.solve(np.linalg.solve(h, -c2), lo, hi, sets=stale)
     assert again is not None
     np.testing.assert_allclose(again[0], found2[0], atol=1e-9)
@@ -98,3 +100,34 @@ def test_dual_form_checks_the_gradient_when_the_inverse_is_inexact() -> None:
     qp.hinv = qp.hinv + noise + noise.T
     qp.inverse_error = float(np.abs(h @ qp.hinv - np.eye(len(h))).max())
     assert qp.solve(np.linalg.solve(h, -c), lo, hi) is None
+
+
+def test_an_active_set_built_for_another_hessian_is_rebuilt() -> None:
+    # Sets carry the factor of their H⁻¹ block; a set from another problem keeps only its masks.
+    h1, c, lo, hi = _random_box_qp(3)
+    h2 = _random_box_qp(4)[0]
+    found = BoxQP(h1).solve(np.linalg.solve(h1, -c), lo, hi)
+    assert found is not None
+    qp2 = BoxQP(h2)
+    again = qp2.solve(np.linalg.solve(h2, -c), lo, hi, sets=found[1])
+    assert again is not None and again[1].hinv is qp2.hinv
+    np.testing.assert_allclose(again[0], _daqp(h2, c, lo, hi), atol=1e-6)
+
+
+def test_an_inexact_active_set_factor_is_not_trusted() -> None:
+    # A set whose ((H⁻¹)_AA)⁻¹ is off by 1e-3 (its error stated honestly) gives a wrong ν: the
+    # certificate then counts that error and the wrong z is refused, never returned.
+    h, c, lo, hi = _random_box_qp(3)
+    qp = BoxQP(h)
+    z_star = np.linalg.solve(h, -c)
+    found = qp.solve(z_star, lo, hi)
+    assert found is not None
+    good = found[1]
+    block = qp.hinv[np.ix_(good.index, good.index)]
+    inverse = good.inverse * (1.0 + 1e-3)
+    error = float(np.abs(block @ inverse - np.eye(len(good.index))).max())
+    bad = dataclasses.replace(good, inverse=inverse, error=error)
+    answer = qp.solve(z_star, lo, hi, sets=bad)
+    if answer is not None:
+        np.testing.assert_allclose(answer[0], found[0], atol=1e-6)
+    assert answer is None

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from controllers import problem_cache
+from controllers.boxqp import BoxQP
 from controllers.cost import LeaderTerm
 from controllers.qp import CondensedQP
 from drhc_env import parallel_env, rollout
@@ -61,7 +62,7 @@ def test_clones_keep_their_own_warm_starts() -> None:
     proto = CondensedQP(*args)
     a, b = proto.clone(), proto.clone()
     a._warm = {"x0": np.zeros(a.nz)}
-    a._box_sets = (np.zeros(a.nz, dtype=bool), np.zeros(a.nz, dtype=bool))
+    a._box_sets = BoxQP(a._h).active_set(np.zeros(a.nz, bool), np.zeros(a.nz, bool))
     assert b._warm is None and b._box_sets is None
     a._solver = "built once"
     assert b._solver == "built once"  # the DAQP function is shared
