@@ -2,8 +2,10 @@
 
 Run by ``drhc-bench perf`` (entry point ``drhc_env.benchmarks: tubes``).
 
-Both controllers run the same tube_lti_6 episode (vehicle 2 fails at 5 s, d = 8), interleaved
-and repeated after one untimed episode each; the figures are medians over the repeats. The tube
+Both controllers run the same tube_lti_6 episode (vehicle 2 fails at 5 s, d = 8) after one
+untimed episode each, then in back-to-back pairs whose order alternates (so a slow spell of the
+shared machine or a drift hits both alike). Each overhead is the median over the pairs of the
+pair's ratio, with its range; the per-controller figures are medians over the repeats. The tube
 radii cost nothing online (Gramian/LMI once per process) and every problem is built in the
 untimed episodes (:mod:`controllers.problem_cache`), so this is the steady per-episode cost: the
 manoeuvrability box (5.31f), which makes some QPs constrained, and the tube bookkeeping of the
@@ -32,6 +34,7 @@ from drhc_env.controller import CONTROLLER_GROUP, load_plugin
 
 TARGET_OVERHEAD = 0.20
 CONTROLLERS = ("delayed_drhc", "tube_drhc")
+REPEATS = 9
 
 
 def _episode(scenario: str, controller: str, duration: float | None) -> dict[str, float]:
@@ -56,28 +59,32 @@ def _episode(scenario: str, controller: str, duration: float | None) -> dict[str
 def tube_benchmark(
     quick: bool = False, progress: Callable[[str], None] | None = None
 ) -> dict[str, Any]:
-    """Median per-episode times of tube_drhc and delayed_drhc, and the overheads."""
+    """Median per-episode times of tube_drhc and delayed_drhc, and the paired overheads."""
     duration = 8.0 if quick else None
-    repeats = 1 if quick else 5
+    repeats = 1 if quick else REPEATS
     for name in CONTROLLERS:  # untimed: the tube radii and every problem get built once
         _episode("tube_lti_6", name, duration)
     runs: dict[str, list[dict[str, float]]] = {name: [] for name in CONTROLLERS}
-    for _ in range(repeats):
-        for name in CONTROLLERS:
+    for i in range(repeats):
+        for name in CONTROLLERS if i % 2 == 0 else CONTROLLERS[::-1]:
             if progress is not None:
                 progress(f"tubes: {name}")
             runs[name].append(_episode("tube_lti_6", name, duration))
     out: dict[str, Any] = {"scenario": "tube_lti_6", "repeats": repeats}
     for name, eps in runs.items():
         out[name] = {key: float(np.median([e[key] for e in eps])) for key in eps[0]}
-    base, tube = out["delayed_drhc"], out["tube_drhc"]
     overheads = {
         "overhead_controller": "controller_s",
         "overhead_controller_without_builds": "controller_s_without_builds",
         "overhead_episode_wall": "episode_wall_s",
     }
     for name, key in overheads.items():
-        out[name] = tube[key] / base[key] - 1.0
+        pairs = [
+            t[key] / b[key] - 1.0
+            for b, t in zip(runs["delayed_drhc"], runs["tube_drhc"], strict=True)
+        ]
+        out[name] = float(np.median(pairs))
+        out[f"{name}_range"] = [float(min(pairs)), float(max(pairs))]
     out["target_overhead"] = TARGET_OVERHEAD
     # --quick times one 8 s episode (3 s of fault): a smoke test, too short to judge the target
     out["target_met"] = None if quick else bool(out["overhead_controller"] <= TARGET_OVERHEAD)

@@ -286,9 +286,7 @@ class TubeDRHC(DRHCController):
         return dict(self._now_tubes)
 
     def _solve(self, problem: Any, theta: np.ndarray, x0: np.ndarray) -> Solution:
-        if self._own_box is None:
-            return super()._solve(problem, theta, x0)
-        sol: Solution = problem.solve(theta, x0, own_box=self._own_box)
+        sol: Solution = problem.solve(theta, x0, own_box=self._own_box)  # None: as built
         return sol
 
     def _track_tubes(

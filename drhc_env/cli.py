@@ -248,6 +248,8 @@ def _print_section(name: str, section: Any, console: Console) -> None:
                 walk(f"{prefix}.{k}" if prefix else str(k), v)
         elif isinstance(node, float):
             t.add_row(prefix, f"{node:.4g}")
+        elif isinstance(node, list) and all(isinstance(v, float) for v in node):
+            t.add_row(prefix, " … ".join(f"{v:.4g}" for v in node))  # a range (min, max)
         else:
             t.add_row(prefix, str(node))
 

@@ -36,7 +36,7 @@ def test_perf_rejects_unknown_parts(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 def test_tube_overhead_benchmark_reports_controller_and_wall_overheads() -> None:
-    from controllers.tube_benchmark import TARGET_OVERHEAD, tube_benchmark
+    from controllers.tube_benchmark import REPEATS, TARGET_OVERHEAD, tube_benchmark
 
     out = tube_benchmark()
     base, tube = out["delayed_drhc"], out["tube_drhc"]
@@ -44,20 +44,30 @@ def test_tube_overhead_benchmark_reports_controller_and_wall_overheads() -> None
         assert run["controller_s"] > run["build_s"] > 0  # clones of the shared problems
         # every problem was built in the untimed episodes: the timing is the steady cost
         assert run["build_s"] < 0.1 * run["controller_s"]
-        # medians of each column (5 repeats): the difference of medians only approximately
+        # medians of each column: the difference of medians only approximately
         assert 0 < run["controller_s_without_builds"] < run["controller_s"]
         assert run["episode_wall_s"] > run["controller_s"]  # the closed loop includes the env
-    assert out["overhead_controller"] == pytest.approx(
-        tube["controller_s"] / base["controller_s"] - 1
-    )
-    assert out["overhead_episode_wall"] == pytest.approx(
-        tube["episode_wall_s"] / base["episode_wall_s"] - 1
-    )
+    # each overhead is the median of the per-pair ratios, inside the range it reports
+    for key in ("overhead_controller", "overhead_episode_wall"):
+        low, high = out[f"{key}_range"]
+        assert low <= out[key] <= high
+    assert -0.5 < out["overhead_controller"] < 3.0  # the tube's extra work is a fraction
     assert out["target_met"] == (out["overhead_controller"] <= TARGET_OVERHEAD)
-    assert out["repeats"] == 5
+    assert out["repeats"] == REPEATS
     # --quick is a smoke test (one 8 s episode): it does not judge the target, and its one timed
     # episode of each controller comes after the untimed ones that built every problem
     quick = tube_benchmark(quick=True)
     assert quick["target_met"] is None
     for name in ("delayed_drhc", "tube_drhc"):
         assert quick[name]["build_s"] < 0.1 * quick[name]["controller_s"]
+
+
+def test_perf_tables_print_a_range_as_its_two_ends() -> None:
+    from rich.console import Console
+
+    from drhc_env.cli import _print_section
+
+    console = Console(record=True, width=100)
+    _print_section("tubes", {"overhead": 0.4215, "overhead_range": [0.0968, 0.5361]}, console)
+    text = console.export_text()
+    assert "0.4215" in text and "0.0968 … 0.5361" in text
