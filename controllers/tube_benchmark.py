@@ -18,7 +18,9 @@ Measured per episode:
 * ``build_s``: the part of it spent getting each coupling pattern's problem the first time the
   controller sees it: a clone of the process's shared problem (:mod:`controllers.problem_cache`;
   the untimed first episode builds them), and ``controller_s_without_builds``;
-* ``episode_wall_s``: the whole closed loop (env, network and diagnosis included).
+* ``episode_wall_s``: the whole closed loop (env, network and diagnosis included);
+* ``extra_controller_s``: the median over the pairs of tube_drhc's minus delayed_drhc's
+  ``controller_s`` (the overhead in seconds, which does not move when delayed_drhc gets faster).
 """
 
 from __future__ import annotations
@@ -78,13 +80,14 @@ def tube_benchmark(
         "overhead_controller_without_builds": "controller_s_without_builds",
         "overhead_episode_wall": "episode_wall_s",
     }
+    pairs = list(zip(runs["delayed_drhc"], runs["tube_drhc"], strict=True))
     for name, key in overheads.items():
-        pairs = [
-            t[key] / b[key] - 1.0
-            for b, t in zip(runs["delayed_drhc"], runs["tube_drhc"], strict=True)
-        ]
-        out[name] = float(np.median(pairs))
-        out[f"{name}_range"] = [float(min(pairs)), float(max(pairs))]
+        ratios = [t[key] / b[key] - 1.0 for b, t in pairs]
+        out[name] = float(np.median(ratios))
+        out[f"{name}_range"] = [float(min(ratios)), float(max(ratios))]
+    # the tube's extra seconds per episode, independent of how fast delayed_drhc is
+    extra = [t["controller_s"] - b["controller_s"] for b, t in pairs]
+    out["extra_controller_s"] = float(np.median(extra))
     out["target_overhead"] = TARGET_OVERHEAD
     # --quick times one 8 s episode (3 s of fault): a smoke test, too short to judge the target
     out["target_met"] = None if quick else bool(out["overhead_controller"] <= TARGET_OVERHEAD)

@@ -52,6 +52,7 @@ def test_tube_overhead_benchmark_reports_controller_and_wall_overheads() -> None
         low, high = out[f"{key}_range"]
         assert low <= out[key] <= high
     assert -0.5 < out["overhead_controller"] < 3.0  # the tube's extra work is a fraction
+    assert abs(out["extra_controller_s"]) < tube["controller_s"]
     assert out["target_met"] == (out["overhead_controller"] <= TARGET_OVERHEAD)
     assert out["repeats"] == REPEATS
     # --quick is a smoke test (one 8 s episode): it does not judge the target, and its one timed

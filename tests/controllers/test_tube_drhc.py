@@ -152,3 +152,30 @@ def test_tube_view_is_reused_only_while_the_fault_data_are_unchanged():
     ctrl.set_mu(np.full(2, 0.25))  # a new μ: new tables even for the same data
     third = ctrl.tube_view(obs)
     np.testing.assert_allclose(third.tubes[0], 0.5 * second.tubes[0])
+
+
+def test_pickled_mid_fault_the_fleet_continues_bit_for_bit():
+    # During the fault the box of eq. 5.31f binds and the box QP warm-starts from each problem's
+    # last active set (with its factor); a pickled fleet carries those and continues identically.
+    env = parallel_env("tube_lti_6", duration=12.0)
+    obs, _ = env.reset(seed=0)
+    ctrls = make_policies(env, "tube_drhc", 0)
+    for _ in range(80):  # 3 s into the fault
+        obs, *_ = env.step({a: ctrls[a].act(obs[a]) for a in env.agents})
+    with_sets = [
+        p for c in ctrls.values() for p in c._problems.values() if p._box_sets is not None
+    ]
+    assert with_sets  # the box QP has run and left warm starts behind
+    clones = pickle.loads(pickle.dumps(ctrls))
+    env_clone = pickle.loads(pickle.dumps(env))
+    obs_clone = {a: {k: v.copy() for k, v in o.items()} for a, o in obs.items()}
+    before = sum(c.constrained_solves for c in ctrls.values())
+    for _ in range(20):
+        acts = {a: ctrls[a].act(obs[a]) for a in env.agents}
+        acts_clone = {a: clones[a].act(obs_clone[a]) for a in env_clone.agents}
+        for a in env.agents:
+            np.testing.assert_array_equal(acts[a]["u"], acts_clone[a]["u"])
+            np.testing.assert_array_equal(acts[a]["plan"], acts_clone[a]["plan"])
+        obs, *_ = env.step(acts)
+        obs_clone, *_ = env_clone.step(acts_clone)
+    assert sum(c.constrained_solves for c in ctrls.values()) - before > 10
