@@ -56,7 +56,13 @@ class TubeMonitor:
                 return
             s = send_step - sent
             if 0 < s < len(centre):
-                excess = float((np.abs(positions[0] - centre[s]) - radius[s]).max())
+                # a few position axes: Python floats beat NumPy's per-call overhead here
+                excess = max(
+                    abs(p - c) - r
+                    for p, c, r in zip(
+                        positions[0].tolist(), centre[s].tolist(), radius[s].tolist(), strict=True
+                    )
+                )
                 self.checks += 1
                 self.violations += int(excess > self.tol)
                 self.worst_excess = max(self.worst_excess, excess)

@@ -162,9 +162,7 @@ def test_pickled_mid_fault_the_fleet_continues_bit_for_bit():
     ctrls = make_policies(env, "tube_drhc", 0)
     for _ in range(80):  # 3 s into the fault
         obs, *_ = env.step({a: ctrls[a].act(obs[a]) for a in env.agents})
-    with_sets = [
-        p for c in ctrls.values() for p in c._problems.values() if p._box_sets is not None
-    ]
+    with_sets = [p for c in ctrls.values() for p in c._problems.values() if p._box_sets is not None]
     assert with_sets  # the box QP has run and left warm starts behind
     clones = pickle.loads(pickle.dumps(ctrls))
     env_clone = pickle.loads(pickle.dumps(env))
