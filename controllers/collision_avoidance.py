@@ -47,7 +47,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from controllers.drhc import DRHCController
-from controllers.qp import Solution
+from controllers.problem import Solution
 from controllers.tube_drhc import TubeDRHC, split_settings
 from controllers.tubes.monitor import TubeMonitor
 from controllers.tubes.provider import TubeRadii

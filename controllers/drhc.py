@@ -21,8 +21,9 @@ from typing import Any, ClassVar
 import numpy as np
 
 from controllers.cost import LeaderTerm, aligned_references, coupling_pattern, stack_theta
+from controllers.problem import DRHCProblem, Solution
 from controllers.problem_cache import shared_build
-from controllers.qp import CondensedQP, Solution
+from controllers.qp import CondensedQP
 from controllers.settings import DRHCSettings
 from controllers.terminal import shared_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
@@ -95,7 +96,9 @@ class DRHCController:
         self.K = k_gain
         self._stepper = model.make_stepper(spec.dt)
         self._zero_u = zero_u
-        self._problems: dict[tuple[tuple[LeaderTerm, ...], int], Any] = {}  # (pattern, x^c rows)
+        self._problems: dict[
+            tuple[tuple[LeaderTerm, ...], int], DRHCProblem
+        ] = {}  # (pattern, x^c rows)
         self._prev: Solution | None = None
         self.solver_failures = self.solves = self.constrained_solves = 0
         self.build_seconds = 0.0
@@ -162,16 +165,15 @@ class DRHCController:
         return {"solves": self.solves, "constrained_solves": self.constrained_solves}
 
     # -- internals ----------------------------------------------------------------------------
-    def _solve(self, problem: Any, theta: np.ndarray, x0: np.ndarray) -> Solution:
+    def _solve(self, problem: DRHCProblem, theta: np.ndarray, x0: np.ndarray) -> Solution:
         """One solve of ``problem`` (a hook: ``tube_drhc`` narrows the input box, eq. 5.31f)."""
-        sol: Solution = problem.solve(theta, x0)
-        return sol
+        return problem.solve(theta, x0)
 
     def _free_step(self, y: np.ndarray) -> np.ndarray:
         out: np.ndarray = self._stepper(y, self._zero_u)
         return out
 
-    def _build(self, pattern: tuple[LeaderTerm, ...], target_samples: int = 1) -> Any:
+    def _build(self, pattern: tuple[LeaderTerm, ...], target_samples: int = 1) -> DRHCProblem:
         """This vehicle's problem for ``pattern``: a clone of the process's shared one.
 
         :mod:`controllers.problem_cache` builds each distinct problem once per process (the

@@ -43,7 +43,7 @@ from typing import Any, Self
 import numpy as np
 
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks, theta_layout
-from controllers.qp import Solution
+from controllers.problem import OwnBox, Solution
 from drhc_env.models import VehicleModel
 from drhc_env.models.integrate import rk4_step
 from drhc_env.spec import AgentSpec
@@ -464,25 +464,11 @@ class NonlinearProblem(ShootingNLP):
         raise ValueError(f"unknown cost block {blk.kind!r}")  # pragma: no cover
 
     # -- interface shared with CondensedQP ------------------------------------------------
-    def solve(
-        self,
-        theta: np.ndarray,
-        x0: np.ndarray,
-        own_box: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> Solution:
-        """Solve for θ, warm-started from the previous solution shifted by one step.
+    def solve(self, theta: np.ndarray, x0: np.ndarray, own_box: OwnBox | None = None) -> Solution:
+        """:meth:`controllers.problem.DRHCProblem.solve`, warm-started and shifted by one step.
 
-        Args:
-            theta: Parameters (:func:`~controllers.cost.stack_theta`).
-            x0: Own state (n,), the plan's first sample.
-            own_box: Optional per-step bounds (lower, upper), each (N, m), intersected with U
-                on the own inputs for this solve only (eq. 5.31f); ``None``: as built.
-
-        Returns:
-            Own inputs (N, m) and the plan (N + 1, n) simulated from ``x0`` with those inputs
-            through F_δ (so it is exactly what the env does with them); ``success`` is the
-            solver's verdict (a failure returns NaN inputs, it never raises); ``constrained``
-            tells whether an input bound is active.
+        The plan is the inputs simulated through F_δ (exactly what the env does with them);
+        ``constrained``: an input bound is active.
         """
         bounds = None
         if own_box is not None:

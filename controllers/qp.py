@@ -15,32 +15,15 @@ vector θ, and every residual of the cost is affine in (z, θ). Hence
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from controllers.boxqp import ActiveSet, BoxQP
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks, theta_layout
+from controllers.problem import OwnBox, Solution
 from drhc_env.models import LTIModel
 from drhc_env.spec import AgentSpec
-
-
-@dataclass
-class Solution:
-    """A solved (or failed) DRHC problem.
-
-    Attributes:
-        u: Own inputs (N, m).
-        x: Own predicted states (N + 1, n), x[0] = current state.
-        success: Whether the solver reported success.
-        constrained: Whether the constrained solver was needed.
-    """
-
-    u: np.ndarray
-    x: np.ndarray
-    success: bool
-    constrained: bool
 
 
 def sqrtm_psd(w: np.ndarray) -> np.ndarray:
@@ -312,20 +295,10 @@ class CondensedQP:
         """Whether z satisfies the input boxes and the true speed bound ‖v‖ ≤ v_max."""
         return satisfies_bounds(self, z, theta, tol)
 
-    def solve(
-        self,
-        theta: np.ndarray,
-        x0: np.ndarray,
-        own_box: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> Solution:
-        """Solve for θ; the unconstrained optimum is used whenever it is feasible.
+    def solve(self, theta: np.ndarray, x0: np.ndarray, own_box: OwnBox | None = None) -> Solution:
+        """:meth:`controllers.problem.DRHCProblem.solve`: z* = Kθ when it is feasible.
 
-        Args:
-            theta: Parameters (:func:`~controllers.cost.stack_theta`).
-            x0: Own state (n,).
-            own_box: Optional per-step bounds (lower, upper), each (N, m), intersected with U
-                on the own inputs for this solve only (e.g. the input-variation bound of eq.
-                5.31f); ``None`` leaves the problem as built.
+        Otherwise, with an own box, the box QP if its answer meets the speed bound; else DAQP.
         """
         z = self._k @ theta
         bounds = (self.lbz, self.ubz) if own_box is None else self._narrow(own_box)
@@ -347,14 +320,12 @@ class CondensedQP:
         x = flat.reshape(nh + 1, self.n)  # x_h = Φ_h x0 + Γ_h U (one product, not a batch)
         return Solution(u, x, success, constrained)
 
-    def narrowed_bounds(
-        self, own_box: tuple[np.ndarray, np.ndarray]
-    ) -> tuple[np.ndarray, np.ndarray]:
+    def narrowed_bounds(self, own_box: OwnBox) -> tuple[np.ndarray, np.ndarray]:
         """(lbz, ubz) with the own inputs' bounds intersected with ``own_box`` (each (N, m))."""
         lbz, ubz = self._narrow(own_box)
         return lbz.copy(), ubz.copy()
 
-    def _narrow(self, own_box: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    def _narrow(self, own_box: OwnBox) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`narrowed_bounds` in this problem's own buffers, valid until the next solve."""
         k = self.nh * self.m
         lbz, ubz = self._bounds_buffer

@@ -34,7 +34,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from controllers.drhc import DRHCController
-from controllers.qp import Solution
+from controllers.problem import DRHCProblem, Solution
 from controllers.settings import DRHCSettings
 from controllers.tubes.monitor import TubeMonitor
 from controllers.tubes.provider import TubeRadii
@@ -285,9 +285,8 @@ class TubeDRHC(DRHCController):
         """α^j (p,) now, by leader agent name, of the tubes this step used (for plots)."""
         return dict(self._now_tubes)
 
-    def _solve(self, problem: Any, theta: np.ndarray, x0: np.ndarray) -> Solution:
-        sol: Solution = problem.solve(theta, x0, own_box=self._own_box)  # None: as built
-        return sol
+    def _solve(self, problem: DRHCProblem, theta: np.ndarray, x0: np.ndarray) -> Solution:
+        return problem.solve(theta, x0, own_box=self._own_box)  # None: as built
 
     def _track_tubes(
         self,

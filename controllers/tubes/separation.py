@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from controllers.qp import CondensedQP, Solution
+from controllers.problem import Solution
+from controllers.qp import CondensedQP
 
 SLACK_PENALTY = 1e4
 """Linear penalty per metre of separation shortfall (dominates every other cost term)."""

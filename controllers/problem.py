@@ -1,0 +1,67 @@
+"""The interface of a DRHC problem: what a controller builds once and solves every step.
+
+:class:`~controllers.qp.CondensedQP` (LTI models) and :class:`~controllers.nlp.NonlinearProblem`
+(the rest) implement it; :class:`~controllers.drhc.DRHCController` and the tube controllers use
+only this interface, so another back-end (another solver, another discretization) plugs in by
+providing it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+OwnBox = tuple[np.ndarray, np.ndarray]
+"""Per-step bounds (lower, upper) on the own inputs, each (N, m), e.g. eq. 5.31f's."""
+
+
+@dataclass
+class Solution:
+    """A solved (or failed) DRHC problem.
+
+    Attributes:
+        u: Own inputs (N, m).
+        x: Own predicted states (N + 1, n), x[0] = current state.
+        success: Whether the solver reported success.
+        constrained: Whether a constraint was active (the unconstrained optimum was infeasible).
+    """
+
+    u: np.ndarray
+    x: np.ndarray
+    success: bool
+    constrained: bool
+
+
+class DRHCProblem(Protocol):
+    """P_D^i(t_k) of one vehicle for one coupling pattern (eqs. 2.32, 4.3–4.5).
+
+    Attributes:
+        nh: Horizon N (steps).
+        n: State dimension.
+        m: Input dimension.
+    """
+
+    nh: int
+    n: int
+    m: int
+
+    def solve(self, theta: np.ndarray, x0: np.ndarray, own_box: OwnBox | None = None) -> Solution:
+        """Solve for this step's data.
+
+        Args:
+            theta: Parameters (:func:`~controllers.cost.stack_theta`).
+            x0: Own state (n,), the plan's first sample.
+            own_box: Optional per-step bounds on the own inputs, intersected with U for this
+                solve only (the input-variation bound of eq. 5.31f); ``None``: as built.
+
+        Returns:
+            The own inputs and the plan they give from ``x0``. A failure never raises: it
+            returns ``success=False`` (NaN inputs), and the controller applies its fallback.
+        """
+        ...
+
+    def clone(self) -> DRHCProblem:
+        """A copy sharing what was built, with its own warm starts (see ``problem_cache``)."""
+        ...
