@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import pickle
-
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
 import drhc_env
 from drhc_env import make_controller, parallel_env, rollout
+from tests.controllers.pickled_fleet import assert_pickled_fleet_continues
 
 LTI_CONTROLLERS = ("drhc", "delayed_drhc", "zero_input_tail", "hold_last", "noncooperative")
 
@@ -247,23 +246,10 @@ def test_pickled_controllers_continue_identically(name):
         a: make_controller(name, env.agent_spec(a), i) for i, a in enumerate(env.possible_agents)
     }
     obs = _run_to(env, ctrls, 5)
-    clones = {a: pickle.loads(pickle.dumps(c)) for a, c in ctrls.items()}
-    env_clone = pickle.loads(pickle.dumps(env))
-    obs_clone = {a: {k: v.copy() for k, v in o.items()} for a, o in obs.items()}
     before = sum(c.constrained_solves for c in ctrls.values())
-    for _ in range(20):
-        acts = {a: ctrls[a].act(obs[a]) for a in env.agents}
-        acts_clone = {a: clones[a].act(obs_clone[a]) for a in env_clone.agents}
-        for a in env.agents:
-            np.testing.assert_array_equal(acts[a]["u"], acts_clone[a]["u"])
-            np.testing.assert_array_equal(acts[a]["plan"], acts_clone[a]["plan"])
-        obs, *_ = env.step(acts)
-        obs_clone, *_ = env_clone.step(acts_clone)
+    assert_pickled_fleet_continues(env, ctrls, obs, 20)
     # The constrained QP (rebuilt after unpickling) was used in the 20 compared steps.
-    after = sum(c.constrained_solves for c in ctrls.values())
-    assert after - before > 0
-    assert sum(c.constrained_solves for c in clones.values()) == after
-    np.testing.assert_array_equal(env.state(), env_clone.state())
+    assert sum(c.constrained_solves for c in ctrls.values()) - before > 0
 
 
 # -- target trajectory known (targets.knowledge = "trajectory") ------------------------------

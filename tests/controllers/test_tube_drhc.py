@@ -11,6 +11,7 @@ from controllers.tube_drhc import TubeDRHC
 from drhc_env import ControllerError, make_controller, parallel_env, rollout
 from drhc_env.metrics import pair_distances
 from drhc_env.runner import make_policies
+from tests.controllers.pickled_fleet import assert_pickled_fleet_continues
 
 
 def _closed_loop(scenario: str, duration: float, **settings):
@@ -164,16 +165,6 @@ def test_pickled_mid_fault_the_fleet_continues_bit_for_bit():
         obs, *_ = env.step({a: ctrls[a].act(obs[a]) for a in env.agents})
     with_sets = [p for c in ctrls.values() for p in c._problems.values() if p._box_sets is not None]
     assert with_sets  # the box QP has run and left warm starts behind
-    clones = pickle.loads(pickle.dumps(ctrls))
-    env_clone = pickle.loads(pickle.dumps(env))
-    obs_clone = {a: {k: v.copy() for k, v in o.items()} for a, o in obs.items()}
     before = sum(c.constrained_solves for c in ctrls.values())
-    for _ in range(20):
-        acts = {a: ctrls[a].act(obs[a]) for a in env.agents}
-        acts_clone = {a: clones[a].act(obs_clone[a]) for a in env_clone.agents}
-        for a in env.agents:
-            np.testing.assert_array_equal(acts[a]["u"], acts_clone[a]["u"])
-            np.testing.assert_array_equal(acts[a]["plan"], acts_clone[a]["plan"])
-        obs, *_ = env.step(acts)
-        obs_clone, *_ = env_clone.step(acts_clone)
+    assert_pickled_fleet_continues(env, ctrls, obs, 20)
     assert sum(c.constrained_solves for c in ctrls.values()) - before > 10
