@@ -14,8 +14,8 @@ iteration solves only an |A|×|A| system in the active set, and it starts from t
 solve's active set, which settles most steps in one iteration. A set keeps the inverse of its
 (H⁻¹)_AA block, so a step whose set did not change (291 of tube_lti_6's 372 box solves) costs
 two small matrix-vector products and the KKT test, no factorization. On tube_lti_6's problems
-(62–92 variables) a solve takes ~25 µs replayed alone and ~40 µs inside an episode; a CasADi
-conic call costs milliseconds of overhead.
+(62–92 variables) the median solve inside an episode takes ~17 µs (the mean, with the steps
+whose set changes, ~35 µs); a CasADi conic call costs milliseconds of overhead.
 """
 
 from __future__ import annotations

@@ -96,9 +96,8 @@ class DRHCController:
         self.K = k_gain
         self._stepper = model.make_stepper(spec.dt)
         self._zero_u = zero_u
-        self._problems: dict[
-            tuple[tuple[LeaderTerm, ...], int], DRHCProblem
-        ] = {}  # (pattern, x^c rows)
+        # by (coupling pattern, rows of x^c)
+        self._problems: dict[tuple[tuple[LeaderTerm, ...], int], DRHCProblem] = {}
         self._prev: Solution | None = None
         self.solver_failures = self.solves = self.constrained_solves = 0
         self.build_seconds = 0.0
