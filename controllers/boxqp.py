@@ -70,7 +70,7 @@ def solve_box_qp(
     return z if _is_kkt_point(h, c, lower, upper, z, at_l, at_u, tol) else None
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(eq=False)
 class ActiveSet:
     """The bounds active at a box-QP solution, with what a solve on them needs (one H⁻¹).
 
@@ -85,8 +85,9 @@ class ActiveSet:
         sign: +1 on A at a lower bound, −1 at an upper one: the KKT sign of each multiplier.
         rows: (H⁻¹)_{A,:}, read-only.
         inverse: ((H⁻¹)_AA)⁻¹ from its Cholesky factor, read-only.
-        error: max|(H⁻¹)_AA · inverse − I| (rounding of ``inverse``).
         hinv: The H⁻¹ the set was built for (a set is only used with the same one).
+        error: max|(H⁻¹)_AA · inverse − I| (rounding of ``inverse``), computed when the set is
+            first the answer's (sets passed through on the way there never need it).
     """
 
     at_lower: np.ndarray
@@ -95,8 +96,8 @@ class ActiveSet:
     sign: np.ndarray
     rows: np.ndarray
     inverse: np.ndarray
-    error: float
     hinv: np.ndarray
+    error: float | None = None
 
 
 class BoxQP:
@@ -144,11 +145,10 @@ class BoxQP:
             _, inverse, info = dposv(block, np.eye(len(index)))
         if info != 0:
             return None
-        error = float(np.abs(block @ inverse - np.eye(len(index))).max(initial=0.0))
         sign = np.where(at_upper[index], -1.0, 1.0)
-        for a in (at_lower, at_upper, index, sign, rows, inverse):
-            a.setflags(write=False)
-        return ActiveSet(at_lower, at_upper, index, sign, rows, inverse, error, self.hinv)
+        rows.setflags(write=False)  # the factor is reused by later solves
+        inverse.setflags(write=False)
+        return ActiveSet(at_lower, at_upper, index, sign, rows, inverse, self.hinv)
 
     def solve(
         self,
@@ -179,6 +179,7 @@ class BoxQP:
         if found is None:
             return None
         z, nu_sum, b_sum, final = found
+        assert final.error is not None  # set by _iterate on the answer's set
         bound = self.inverse_error * nu_sum + self.scale * final.error * b_sum
         t = tol * (1.0 + self.scale)
         if not bound <= t:  # the cheap threshold failed: the full one, then the gradient
@@ -212,6 +213,10 @@ class BoxQP:
             z[s.index] = target
             signed = s.sign * nu  # > 0 where the multiplier has its KKT sign
             if signed.min(initial=np.inf) > 0 and not ((z < lower) | (z > upper)).any():
+                if s.error is None:
+                    k = len(s.index)
+                    residual = s.rows[:, s.index] @ s.inverse - np.eye(k)
+                    s.error = float(np.abs(residual).max(initial=0.0))
                 return z, float(signed.sum()), float(np.abs(b).sum()), s
             mu = np.zeros(len(z))
             mu[s.index] = nu
