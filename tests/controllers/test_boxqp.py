@@ -7,6 +7,8 @@ import dataclasses
 import casadi as ca
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from controllers.boxqp import BoxQP, solve_box_qp
 
@@ -131,3 +133,32 @@ def test_an_inexact_active_set_factor_is_not_trusted() -> None:
     if answer is not None:
         np.testing.assert_allclose(answer[0], found[0], atol=1e-6)
     assert answer is None
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_warm_started_sequences_match_the_reference_at_every_step(seed: int) -> None:
+    # A receding-horizon-like sequence: c drifts, the bounds move, and each solve starts from
+    # the previous set (its cached factor included). Every accepted answer is DAQP's optimum.
+    rng = np.random.default_rng(seed)
+    n = 20
+    a = rng.normal(size=(40, n))
+    h = a.T @ a + 60.0 * np.eye(n)  # conditioned like the DRHC Hessians (R > 0 on every input)
+    qp = BoxQP(h)
+    c = rng.normal(size=n) * 15
+    lo, hi = -rng.uniform(0.2, 1.0, n), rng.uniform(0.2, 1.0, n)
+    sets = None
+    accepted = 0
+    for _ in range(8):
+        c = c + rng.normal(size=n) * 3
+        shift = rng.normal(size=n) * 0.1
+        lo_k, hi_k = lo + shift, hi + shift
+        found = qp.solve(np.linalg.solve(h, -c), lo_k, hi_k, sets=sets)
+        if found is None:  # allowed (the caller falls back to DAQP), never a wrong answer
+            sets = None
+            continue
+        z, sets = found
+        np.testing.assert_allclose(z, _daqp(h, c, lo_k, hi_k), atol=1e-6)
+        assert np.all(z >= lo_k) and np.all(z <= hi_k)
+        accepted += 1
+    assert accepted >= 6  # on such H the iteration settles (300 seeds: 7 or 8 of 8)
