@@ -2,14 +2,16 @@
 
 Run by ``drhc-bench perf`` (entry point ``drhc_env.benchmarks: tubes``).
 
-Both controllers run the same tube_lti_6 episode (vehicle 2 fails at 5 s, d = 8) after one
-untimed episode each, then in back-to-back pairs whose order alternates (so a slow spell of the
-shared machine or a drift hits both alike). Each overhead is the median over the pairs of the
-pair's ratio, with its range; the per-controller figures are medians over the repeats. The tube
-radii cost nothing online (Gramian/LMI once per process) and every problem is built in the
-untimed episodes (:mod:`controllers.problem_cache`), so this is the steady per-episode cost: the
-manoeuvrability box (5.31f), which makes some QPs constrained, and the tube bookkeeping of the
-involved vehicles.
+Both controllers run the same tube_lti_6 episode (vehicle 2 fails at 5 s, d = 8; the QP
+back-end) after one untimed episode each, then in back-to-back pairs whose order alternates (so
+a slow spell of the shared machine or a drift hits both alike). Each overhead is the median over
+the pairs of the pair's ratio, with its range; the per-controller figures are medians over the
+repeats. The tube radii cost nothing online (Gramian/LMI once per process) and every problem is
+built in the untimed episodes (:mod:`controllers.problem_cache`), so this is the steady
+per-episode cost: the manoeuvrability box (5.31f), which makes some QPs constrained, and the
+tube bookkeeping of the involved vehicles. The same comparison on tube_hovercraft_6 (vehicle 2
+fails at 3 s, d = 7; the NLP back-end, where the box of eq. 5.31f only tightens variable
+bounds) is its own section.
 
 Measured per episode:
 
@@ -37,6 +39,7 @@ from drhc_env.controller import CONTROLLER_GROUP, load_plugin
 TARGET_OVERHEAD = 0.20
 CONTROLLERS = ("delayed_drhc", "tube_drhc")
 REPEATS = 9
+NONLINEAR_REPEATS = 3  # tube_hovercraft_6 episodes take ~6 s of NLP solves each
 
 
 def _episode(scenario: str, controller: str, duration: float | None) -> dict[str, float]:
@@ -59,20 +62,49 @@ def _episode(scenario: str, controller: str, duration: float | None) -> dict[str
 
 
 def tube_benchmark(
-    quick: bool = False, progress: Callable[[str], None] | None = None
+    quick: bool = False,
+    progress: Callable[[str], None] | None = None,
+    nonlinear: bool = True,
 ) -> dict[str, Any]:
-    """Median per-episode times of tube_drhc and delayed_drhc, and the paired overheads."""
-    duration = 8.0 if quick else None
-    repeats = 1 if quick else REPEATS
+    """The overheads on tube_lti_6 (top level) and, unless ``quick``, on tube_hovercraft_6.
+
+    Args:
+        quick: One 8 s tube_lti_6 episode per controller: a smoke test that judges nothing.
+        progress: Called with a label before each episode.
+        nonlinear: Also measure tube_hovercraft_6 (:data:`NONLINEAR_REPEATS` pairs), the NLP
+            model, in its own section; its target verdict is in ``target_met_by_scenario``.
+    """
+    if quick:
+        out = compare("tube_lti_6", 8.0, 1, progress)
+        out["target_met"] = None  # 3 s of fault: too short to judge the target
+        return out
+    out = compare("tube_lti_6", None, REPEATS, progress)
+    verdicts = {"tube_lti_6": out["target_met"]}
+    if nonlinear:
+        out["tube_hovercraft_6"] = hov = compare(
+            "tube_hovercraft_6", None, NONLINEAR_REPEATS, progress
+        )
+        verdicts["tube_hovercraft_6"] = hov["target_met"]
+    out["target_met_by_scenario"] = verdicts
+    return out
+
+
+def compare(
+    scenario: str,
+    duration: float | None,
+    repeats: int,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, Any]:
+    """Both controllers on ``scenario``: medians, paired overheads and the target verdict."""
     for name in CONTROLLERS:  # untimed: the tube radii and every problem get built once
-        _episode("tube_lti_6", name, duration)
+        _episode(scenario, name, duration)
     runs: dict[str, list[dict[str, float]]] = {name: [] for name in CONTROLLERS}
     for i in range(repeats):
         for name in CONTROLLERS if i % 2 == 0 else CONTROLLERS[::-1]:
             if progress is not None:
-                progress(f"tubes: {name}")
-            runs[name].append(_episode("tube_lti_6", name, duration))
-    out: dict[str, Any] = {"scenario": "tube_lti_6", "repeats": repeats}
+                progress(f"tubes: {scenario} {name}")
+            runs[name].append(_episode(scenario, name, duration))
+    out: dict[str, Any] = {"scenario": scenario, "repeats": repeats}
     for name, eps in runs.items():
         out[name] = {key: float(np.median([e[key] for e in eps])) for key in eps[0]}
     overheads = {
@@ -89,6 +121,5 @@ def tube_benchmark(
     extra = [t["controller_s"] - b["controller_s"] for b, t in pairs]
     out["extra_controller_s"] = float(np.median(extra))
     out["target_overhead"] = TARGET_OVERHEAD
-    # --quick times one 8 s episode (3 s of fault): a smoke test, too short to judge the target
-    out["target_met"] = None if quick else bool(out["overhead_controller"] <= TARGET_OVERHEAD)
+    out["target_met"] = bool(out["overhead_controller"] <= TARGET_OVERHEAD)
     return out

@@ -38,7 +38,8 @@ def test_perf_rejects_unknown_parts(capsys: pytest.CaptureFixture[str]) -> None:
 def test_tube_overhead_benchmark_reports_controller_and_wall_overheads() -> None:
     from controllers.tube_benchmark import REPEATS, TARGET_OVERHEAD, tube_benchmark
 
-    out = tube_benchmark()
+    out = tube_benchmark(nonlinear=False)  # the NLP section: the slow test below
+    assert out["target_met_by_scenario"] == {"tube_lti_6": out["target_met"]}
     base, tube = out["delayed_drhc"], out["tube_drhc"]
     for run in (base, tube):
         assert run["controller_s"] > run["build_s"] > 0  # clones of the shared problems
@@ -61,6 +62,28 @@ def test_tube_overhead_benchmark_reports_controller_and_wall_overheads() -> None
     assert quick["target_met"] is None
     for name in ("delayed_drhc", "tube_drhc"):
         assert quick[name]["build_s"] < 0.1 * quick[name]["controller_s"]
+
+
+def test_tube_overhead_on_the_nonlinear_model_has_the_same_section(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # tube_hovercraft_6 (NLP back-end): the box of eq. 5.31f only tightens variable bounds
+    from controllers import tube_benchmark as tb
+
+    out = tb.compare("tube_hovercraft_6", 4.0, 1)  # 1 s of fault: the section, not the figure
+    assert out["scenario"] == "tube_hovercraft_6" and out["repeats"] == 1
+    for name in ("delayed_drhc", "tube_drhc"):
+        assert out[name]["build_s"] < 0.1 * out[name]["controller_s"]
+    low, high = out["overhead_controller_range"]
+    assert low == high == out["overhead_controller"]  # one pair
+    assert -0.5 < out["overhead_controller"] < 1.0
+    assert out["target_met"] == (out["overhead_controller"] <= out["target_overhead"])
+    # the full benchmark nests it and gives each scenario's verdict
+    sections = {"tube_lti_6": {"target_met": False}, "tube_hovercraft_6": {"target_met": True}}
+    monkeypatch.setattr(tb, "compare", lambda scenario, *a, **k: dict(sections[scenario]))
+    full = tb.tube_benchmark()
+    assert full["tube_hovercraft_6"] == {"target_met": True}
+    assert full["target_met_by_scenario"] == {"tube_lti_6": False, "tube_hovercraft_6": True}
 
 
 def test_perf_tables_print_a_range_as_its_two_ends() -> None:
