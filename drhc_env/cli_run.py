@@ -45,11 +45,20 @@ Run = tuple[str, EpisodeResult, FleetParallelEnv]
 
 # -- arguments ---------------------------------------------------------------------------------
 def parse_value(text: str) -> Any:
-    """A ``--set`` value: JSON if it parses (``3``, ``0.5``, ``true``, ``[1, 2]``), else text."""
+    """A ``--set`` value: JSON if it parses (``3``, ``0.5``, ``true``, ``[1, 2]``), else text.
+
+    ``inf``, ``-inf`` and ``nan`` are numbers too (as Python spells them), so that a setting that
+    must be finite says so instead of reporting a string.
+    """
     try:
         return json.loads(text)
     except json.JSONDecodeError:
+        if text.strip().lower() in _NON_FINITE:
+            return float(text)
         return text
+
+
+_NON_FINITE = {"inf", "+inf", "-inf", "infinity", "+infinity", "-infinity", "nan"}
 
 
 def parse_settings(items: Sequence[str], controllers: Sequence[str]) -> dict[str, dict[str, Any]]:

@@ -7,6 +7,7 @@ replacing ``drhc_env.controller.registered`` (what ``make_controller`` and the C
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -195,6 +196,8 @@ def test_parse_value() -> None:
     assert parse_value("true") is True
     assert parse_value("[1, 2]") == [1, 2]
     assert parse_value("ipopt") == "ipopt"
+    assert parse_value("inf") == float("inf") and parse_value("-inf") == -float("inf")
+    assert math.isnan(parse_value("nan"))
     assert parse_settings(["solver=ipopt", "b.n=2"], ["a", "b"]) == {
         "a": {"solver": "ipopt"},
         "b": {"solver": "ipopt", "n": 2},
