@@ -1,12 +1,10 @@
 """A primal-dual active-set solver for small dense box-constrained QPs (exact, NumPy only).
 
 min ½ z′Hz + c′z  s.t.  l ≤ z ≤ u, with H symmetric positive definite. The active sets are
-updated from the multipliers μ = Hz + c (Hintermüller, Ito & Kunisch, SIAM J. Optim. 13, 2003):
-A_l = {i : μ_i + (l_i − z_i) > 0}, A_u = {i : μ_i + (u_i − z_i) < 0}; the free variables solve
-H_FF z_F = −(c_F + H_FA z_A). It stops when the sets repeat, and the result is accepted only if
-it satisfies the KKT conditions (bounds, μ_F = 0, μ ≥ 0 on lower, μ ≤ 0 on upper bounds) to a
-tolerance — so an accepted answer is the optimum; otherwise ``None`` (the caller falls back to
-DAQP).
+updated from the bound multipliers ν (Hintermüller, Ito & Kunisch, SIAM J. Optim. 13, 2003)
+until they are the KKT point's, and an answer is accepted only when its free gradient is
+certified to a tolerance — so an accepted answer is the optimum; otherwise ``None`` (the caller
+falls back to DAQP).
 
 :class:`BoxQP` is the form the condensed QPs use for the tube controllers' per-step input box
 (eq. 5.31f), one H solved every step: from H⁻¹ and the unconstrained minimizer z* = −H⁻¹c each
@@ -24,50 +22,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dposv
-
-
-def solve_box_qp(
-    h: np.ndarray,
-    c: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    start: np.ndarray,
-    max_iter: int = 30,
-    tol: float = 1e-8,
-) -> np.ndarray | None:
-    """The minimizer, or ``None`` if the active-set iteration did not reach a KKT point.
-
-    Args:
-        h: H (n×n), symmetric positive definite.
-        c: Linear term c (n,).
-        lower: Lower bounds l (n,).
-        upper: Upper bounds u (n,), l ≤ u.
-        start: A start point (e.g. the unconstrained minimizer, n,).
-        max_iter: Active-set updates before giving up.
-        tol: KKT tolerance (scaled by the problem's magnitude).
-    """
-    z = np.clip(start, lower, upper)
-    mu = np.zeros_like(z)
-    prev: tuple[bytes, bytes] | None = None
-    for _ in range(max_iter):
-        at_l = mu + (lower - z) > 0
-        at_u = (mu + (upper - z) < 0) & ~at_l
-        key = (at_l.tobytes(), at_u.tobytes())
-        if key == prev:  # the sets repeat: z and μ are already those of this active set
-            break
-        prev = key
-        fixed = at_l | at_u
-        free = ~fixed
-        z = np.where(at_l, lower, np.where(at_u, upper, z))
-        if free.any():
-            rhs = -(c[free] + h[np.ix_(free, fixed)] @ z[fixed])
-            try:
-                z[free] = np.linalg.solve(h[np.ix_(free, free)], rhs)
-            except np.linalg.LinAlgError:
-                return None
-        mu = h @ z + c
-        mu[free] = 0.0
-    return z if _is_kkt_point(h, c, lower, upper, z, at_l, at_u, tol) else None
 
 
 @dataclass(eq=False)
@@ -223,30 +177,3 @@ class BoxQP:
             at_l = mu + (lower - z) > 0
             s = self.active_set(at_l, mu + (upper - z) < 0)
         return None
-
-
-def _is_kkt_point(
-    h: np.ndarray,
-    c: np.ndarray,
-    lower: np.ndarray,
-    upper: np.ndarray,
-    z: np.ndarray,
-    at_l: np.ndarray,
-    at_u: np.ndarray,
-    tol: float,
-) -> bool:
-    """Whether z is the minimizer: the KKT conditions hold to ``tol`` (scaled by the problem).
-
-    Bounds hold, the gradient vanishes on the free variables and has the sign of a bound
-    multiplier on the active ones.
-    """
-    t = tol * (1.0 + float(np.abs(c).max(initial=0.0)) + float(np.abs(h).max(initial=0.0)))
-    grad = h @ z + c
-    free = ~(at_l | at_u)
-    return bool(
-        np.all(z >= lower - t)
-        and np.all(z <= upper + t)
-        and np.all(np.abs(grad[free]) <= t)
-        and np.all(grad[at_l] >= -t)
-        and np.all(grad[at_u] <= t)
-    )

@@ -10,38 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controllers.boxqp import BoxQP, solve_box_qp
-
-
-@pytest.mark.parametrize("seed", range(6))
-def test_matches_daqp_on_random_box_qps(seed: int) -> None:
-    # Well-conditioned like the condensed DRHC Hessians (R > 0 on every input); the method may
-    # cycle on ill-conditioned ones, and then it returns None (tested below), never junk.
-    rng = np.random.default_rng(seed)
-    n = 30
-    a = rng.normal(size=(60, n))
-    h = a.T @ a + 30.0 * np.eye(n)
-    c = rng.normal(size=n) * 20
-    lo = -rng.uniform(0.1, 1.0, n)
-    hi = rng.uniform(0.1, 1.0, n)
-    z = solve_box_qp(h, c, lo, hi, np.linalg.solve(h, -c), max_iter=100)
-    solver = ca.conic("ref", "daqp", {"h": ca.DM(h).sparsity()}, {"error_on_fail": False})
-    ref = np.asarray(solver(h=h, g=c, lbx=lo, ubx=hi)["x"]).ravel()
-    if seed in (3, 4, 5):  # these converge; the rest must be the optimum if accepted
-        assert z is not None
-    if z is not None:
-        np.testing.assert_allclose(z, ref, atol=1e-6)
-
-
-def test_returns_none_rather_than_a_wrong_answer() -> None:
-    # An ill-conditioned problem on which the active-set iteration does not settle: None.
-    rng = np.random.default_rng(0)
-    a = rng.normal(size=(60, 30))
-    h = a.T @ a + 0.1 * np.eye(30)
-    c = rng.normal(size=30) * 20
-    lo, hi = -rng.uniform(0.1, 1.0, 30), rng.uniform(0.1, 1.0, 30)
-    assert solve_box_qp(h, c, lo, hi, np.linalg.solve(h, -c)) is None
-    assert solve_box_qp(h, c, lo, hi, np.zeros(30), max_iter=1) is None
+from controllers.boxqp import BoxQP
 
 
 def _random_box_qp(seed: int, n: int = 30) -> tuple[np.ndarray, ...]:
@@ -59,17 +28,27 @@ def _daqp(h: np.ndarray, c: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.nd
 
 
 @pytest.mark.parametrize("seed", range(6))
-def test_dual_form_agrees_with_the_primal_form_and_daqp(seed: int) -> None:
+def test_matches_daqp_on_random_box_qps(seed: int) -> None:
+    # Well-conditioned like the condensed DRHC Hessians (R > 0 on every input); the iteration
+    # may cycle on some (seeds 0-2), and then it says so (None), never returns junk.
     h, c, lo, hi = _random_box_qp(seed)
+    found = BoxQP(h).solve(np.linalg.solve(h, -c), lo, hi, max_iter=100)
+    assert (found is None) == (seed < 3)
+    if found is not None:
+        np.testing.assert_allclose(found[0], _daqp(h, c, lo, hi), atol=1e-6)
+
+
+def test_returns_none_rather_than_a_wrong_answer() -> None:
+    # An ill-conditioned problem on which the active-set iteration does not settle: None.
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(60, 30))
+    h = a.T @ a + 0.1 * np.eye(30)
+    c = rng.normal(size=30) * 20
+    lo, hi = -rng.uniform(0.1, 1.0, 30), rng.uniform(0.1, 1.0, 30)
+    qp = BoxQP(h)
     z_star = np.linalg.solve(h, -c)
-    primal = solve_box_qp(h, c, lo, hi, z_star, max_iter=100)
-    found = BoxQP(h).solve(z_star, lo, hi, max_iter=100)
-    dual = None if found is None else found[0]
-    ref = _daqp(h, c, lo, hi)
-    for z in (primal, dual):
-        if z is not None:  # the iteration may cycle (seeds 0-2); then both forms say so
-            np.testing.assert_allclose(z, ref, atol=1e-6)
-    assert (primal is None) == (dual is None) == (seed < 3)
+    assert qp.solve(z_star, lo, hi) is None
+    assert qp.solve(z_star, lo, hi, max_iter=1) is None
 
 
 def test_dual_form_warm_starts_from_the_last_active_sets() -> None:
