@@ -21,6 +21,7 @@ from rich.text import Text
 import drhc_env
 from drhc_env.cli_args import (
     add_controllers_option,
+    add_json_option,
     add_scenario_overrides,
     add_settings_option,
 )
@@ -274,11 +275,8 @@ def _add_run_parser(sub: Any) -> None:
     )
     rn.add_argument("--seed", type=int, default=0, metavar="S", help="episode seed (default 0)")
     add_settings_option(rn)
-    rn.add_argument(
-        "--json",
-        action="store_true",
-        help='print exactly one JSON object: the episode summary, or {"runs": [...]} with'
-        " several -c",
+    add_json_option(
+        rn, 'exactly one JSON object: the episode summary, or {"runs": [...]} with several -c'
     )
     rn.add_argument(
         "--plot", metavar="FILE.png", help="write trajectories, formation error and distances"
@@ -296,12 +294,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"drhc-env {drhc_env.__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     ls = sub.add_parser("list", help="scenarios, controllers and allocators")
-    ls.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_option(ls)
     ls.set_defaults(func=cmd_list)
     sh = sub.add_parser("show", help="print a validated scenario")
     sh.add_argument("scenario", help="shipped scenario name or path to a .toml file")
     add_scenario_overrides(sh)
-    sh.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_option(sh)
     sh.set_defaults(func=cmd_show)
     _add_run_parser(sub)
     add_sweep_parser(sub)
@@ -309,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_tube_parser(sub)
     pf = sub.add_parser("perf", help="performance benchmark (DESIGN §7)")
-    pf.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_option(pf)
     pf.add_argument("--seconds", type=float, default=1.5, help="wall time per measurement")
     pf.add_argument("--repeats", type=int, default=3, help="measurements per env (median)")
     pf.add_argument("--sizes", default="6,12,24,48", help="lattice fleet sizes to measure")

@@ -61,3 +61,8 @@ def add_settings_option(p: argparse.ArgumentParser) -> None:
         " be, else taken as text); CONTROLLER.KEY=VALUE sets it for one controller only."
         " Repeatable",
     )
+
+
+def add_json_option(p: argparse.ArgumentParser, what: str = "one JSON object") -> None:
+    """``--json`` into ``args.json``: the subcommand prints ``what`` on stdout and nothing else."""
+    p.add_argument("--json", action="store_true", help=f"print {what}")

@@ -13,6 +13,7 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
+from drhc_env.cli_args import add_json_option
 from drhc_env.diagnosis.reliability import GRAPHS, reliability_report
 
 
@@ -30,7 +31,7 @@ def add_reliability_parser(sub: Any) -> None:
     p.add_argument("--trials", type=int, default=100_000, help="Monte Carlo trials")
     p.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo generator")
     p.add_argument("--confidence", type=float, default=0.95, help="confidence level of the CI")
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_option(p)
     p.set_defaults(func=cmd_reliability)
 
 

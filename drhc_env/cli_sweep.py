@@ -22,7 +22,12 @@ from typing import Any
 from rich.console import Console
 from rich.table import Table
 
-from drhc_env.cli_args import add_controllers_option, add_scenario_overrides, add_settings_option
+from drhc_env.cli_args import (
+    add_controllers_option,
+    add_json_option,
+    add_scenario_overrides,
+    add_settings_option,
+)
 from drhc_env.cli_run import (
     _check_output,
     check_controllers,
@@ -90,7 +95,7 @@ def add_sweep_parser(sub: Any) -> None:
     add_scenario_overrides(sw, with_delay=False)
     add_settings_option(sw)
     sw.add_argument("--jobs", type=int, default=1, metavar="N", help="worker processes")
-    sw.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_option(sw)
     sw.add_argument("--csv", metavar="FILE.csv", help="write one row per episode")
     sw.add_argument("--plot", metavar="FILE.png", help="write the metric against the delay")
     sw.set_defaults(func=cmd_sweep)

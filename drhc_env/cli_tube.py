@@ -15,6 +15,7 @@ from rich.console import Console
 from rich.table import Table
 
 from drhc_env import controller as registry
+from drhc_env.cli_args import add_json_option
 from drhc_env.scenarios import load_scenario
 
 TUBE_GROUP = "drhc_env.tubes"
@@ -75,5 +76,5 @@ def add_tube_parser(sub: Any) -> None:
         metavar="MU",
         help="manoeuvrability on every input (default 2.5%% of the range of U)",
     )
-    tb.add_argument("--json", action="store_true", help="print one JSON object")
+    add_json_option(tb)
     tb.set_defaults(func=cmd_tube)
