@@ -340,7 +340,7 @@ class _Panel:
             seg = np.stack([p[self.edges[:, 0]], p[self.edges[:, 1]]], axis=1)
             self.edge_lines.set_segments(list(seg[np.isfinite(seg).all(axis=(1, 2))]))
         self.vehicles.set_offsets(np.nan_to_num(p, nan=np.inf))
-        tubes = getattr(self.result, "tubes", None)
+        tubes = self.result.tubes
         if tubes is not None and len(tubes):
             boxes, _ = tube_boxes(p, tubes[min(k, len(tubes) - 1)])
             self.tube_boxes.set_segments(list(np.concatenate([boxes, boxes[:, :1]], axis=1)))

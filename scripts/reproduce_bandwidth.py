@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import math
 import os
 import time
 from pathlib import Path
@@ -36,6 +35,7 @@ import numpy as np
 
 import drhc_env
 from drhc_env.metrics import vehicle_cooperation
+from drhc_env.network.bandwidth import delivery_steps
 
 THESIS = {"equal_average": 1736.6, "mismatch_average": 1537.0}
 """Fig. 7.7's averages of vehicle 2's cost (the thesis does not give its waypoints or costs)."""
@@ -74,7 +74,7 @@ def episode(seed: int, allocator: str, args: argparse.Namespace) -> dict[str, An
     else:  # the equal split of eq. 7.40: B/N_f each, d = ⌈K/((B/N_f) δ)⌉ on both channels
         spec = env.agent_spec("vehicle_3")
         share = spec.bandwidth / len(spec.followers)
-        sigma = np.full((len(coop), 2), math.ceil(spec.packet_bytes / (share * env.dt) - 1e-9))
+        sigma = np.full((len(coop), 2), int(delivery_steps(spec.packet_bytes, share, env.dt)))
     return {
         "result": res,
         "coop": coop,

@@ -40,7 +40,7 @@ from controllers.allocators.equal import equal_shares
 from controllers.allocators.problem71 import Problem71, shares_for_delays
 from controllers.terminal import shared_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
-from drhc_env.network.bandwidth import delivery_steps
+from drhc_env.network.bandwidth import bandwidth_share, delivery_steps
 from drhc_env.spec import AgentSpec
 
 
@@ -140,7 +140,7 @@ class MismatchAllocator:
         self._w = mats[:last]
         self._w_flat = np.ascontiguousarray(self._w.reshape(last, -1).T)  # (n², len(σ))
         # The budget must admit every follower at the largest delay offered.
-        if n_f * k_bytes / (dt * (lo + last - 1)) > band * (1 + 1e-12):
+        if bandwidth_share(n_f * k_bytes, lo + last - 1, dt, band) > 1 + 1e-12:
             need = int(delivery_steps(n_f * k_bytes, band, dt))
             raise ControllerError(
                 f"mismatch: max_delay={lo + last - 1} steps cannot serve {n_f} followers with"
