@@ -51,7 +51,7 @@ def test_returns_none_rather_than_a_wrong_answer() -> None:
     assert qp.solve(z_star, lo, hi, max_iter=1) is None
 
 
-def test_dual_form_warm_starts_from_the_last_active_sets() -> None:
+def test_warm_starts_from_the_last_active_sets() -> None:
     # Consecutive, slightly different problems (as in a receding horizon): the second solve
     # starts from the first one's active sets and still returns the optimum.
     h, c, lo, hi = _random_box_qp(3)
@@ -72,7 +72,7 @@ def test_dual_form_warm_starts_from_the_last_active_sets() -> None:
     np.testing.assert_allclose(again[0], found2[0], atol=1e-9)
 
 
-def test_dual_form_checks_the_gradient_when_the_inverse_is_inexact() -> None:
+def test_checks_the_gradient_when_the_inverse_is_inexact() -> None:
     # With a perturbed inverse the rounding bound cannot certify the answer, so the free
     # gradient is computed: the wrong z it leads to is refused.
     h, c, lo, hi = _random_box_qp(4)
@@ -108,10 +108,7 @@ def test_an_inexact_active_set_factor_is_not_trusted() -> None:
     inverse = good.inverse * (1.0 + 1e-3)
     error = float(np.abs(block @ inverse - np.eye(len(good.index))).max())
     bad = dataclasses.replace(good, inverse=inverse, error=error)
-    answer = qp.solve(z_star, lo, hi, sets=bad)
-    if answer is not None:
-        np.testing.assert_allclose(answer[0], found[0], atol=1e-6)
-    assert answer is None
+    assert qp.solve(z_star, lo, hi, sets=bad) is None
 
 
 @settings(max_examples=30, deadline=None)

@@ -36,4 +36,6 @@ def test_the_same_plan_again_and_stale_or_too_old_plans_are_not_checked() -> Non
     assert mon.checks == 0
     mon.update(1, send_step=20, positions=_plan((9.0, 9.0)), alpha=radius)  # beyond its horizon
     assert mon.checks == 0
+    mon.update(1, send_step=15, positions=_plan((9.0, 9.0)), alpha=radius)  # older than held
+    assert mon.checks == 0
     assert mon.counters() == {"tube_checks": 0.0, "tube_violations": 0.0}
