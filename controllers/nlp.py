@@ -473,9 +473,10 @@ class NonlinearProblem(ShootingNLP):
         bounds = None
         if own_box is not None:
             lbw, ubw = self.lbw.copy(), self.ubw.copy()
-            iu = self._iu[0]
-            lbw[iu] = np.maximum(lbw[iu], np.asarray(own_box[0]))
-            ubw[iu] = np.minimum(ubw[iu], np.asarray(own_box[1]))
+            lower, upper = np.asarray(own_box[0]), np.asarray(own_box[1])
+            iu = self._iu[0][: len(lower)]  # the first h own inputs (OwnBox)
+            lbw[iu] = np.maximum(lbw[iu], lower)
+            ubw[iu] = np.minimum(ubw[iu], upper)
             bounds = (lbw, ubw)
         w = self._solve_w(theta, bounds)
         if w is None:

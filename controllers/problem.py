@@ -14,7 +14,11 @@ from typing import Protocol
 import numpy as np
 
 OwnBox = tuple[np.ndarray, np.ndarray]
-"""Per-step bounds (lower, upper) on the own inputs, each (N, m), e.g. eq. 5.31f's."""
+"""Per-step bounds (lower, upper) on the first h ≤ N own inputs, each (h, m).
+
+Eq. 5.31f's box covers the overlap with the previous plan, h = N − 1 inputs; the inputs after
+the h-th stay bounded by U only.
+"""
 
 
 @dataclass
@@ -53,8 +57,9 @@ class DRHCProblem(Protocol):
         Args:
             theta: Parameters (:func:`~controllers.cost.stack_theta`).
             x0: Own state (n,), the plan's first sample.
-            own_box: Optional per-step bounds on the own inputs, intersected with U for this
-                solve only (the input-variation bound of eq. 5.31f); ``None``: as built.
+            own_box: Optional per-step bounds on the first own inputs (:data:`OwnBox`),
+                intersected with U for this solve only (the input-variation bound of eq.
+                5.31f); ``None``: as built.
 
         Returns:
             The own inputs and the plan they give from ``x0``. A failure never raises: it

@@ -216,6 +216,7 @@ class CondensedQP:
         self._warm: dict[str, np.ndarray] | None = None
         self._box_sets: ActiveSet | None = None
         self._bounds_buffer = (self.lbz.copy(), self.ubz.copy())  # per solve (own box, 5.31f)
+        self._narrowed = 0  # entries of the buffers an own box last wrote
 
     def clone(self) -> CondensedQP:
         """A copy sharing the built matrices and solvers (:mod:`controllers.problem_cache`).
@@ -227,6 +228,7 @@ class CondensedQP:
         twin._warm = None
         twin._box_sets = None
         twin._bounds_buffer = (self.lbz.copy(), self.ubz.copy())
+        twin._narrowed = 0
         return twin
 
     @property
@@ -321,16 +323,22 @@ class CondensedQP:
         return Solution(u, x, success, constrained)
 
     def narrowed_bounds(self, own_box: OwnBox) -> tuple[np.ndarray, np.ndarray]:
-        """(lbz, ubz) with the own inputs' bounds intersected with ``own_box`` (each (N, m))."""
+        """(lbz, ubz) with the first own inputs' bounds intersected with ``own_box``."""
         lbz, ubz = self._narrow(own_box)
         return lbz.copy(), ubz.copy()
 
     def _narrow(self, own_box: OwnBox) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`narrowed_bounds` in this problem's own buffers, valid until the next solve."""
-        k = self.nh * self.m
+        lower = np.asarray(own_box[0]).reshape(-1)  # the first h own inputs, flat
+        upper = np.asarray(own_box[1]).reshape(-1)
+        k = len(lower)
         lbz, ubz = self._bounds_buffer
-        np.maximum(self.lbz[:k], np.asarray(own_box[0]).reshape(-1), out=lbz[:k])
-        np.minimum(self.ubz[:k], np.asarray(own_box[1]).reshape(-1), out=ubz[:k])
+        if k < self._narrowed:  # a shorter box than last time: the rest is back to U
+            lbz[k : self._narrowed] = self.lbz[k : self._narrowed]
+            ubz[k : self._narrowed] = self.ubz[k : self._narrowed]
+        self._narrowed = k
+        np.maximum(self.lbz[:k], lower, out=lbz[:k])
+        np.minimum(self.ubz[:k], upper, out=ubz[:k])
         return lbz, ubz
 
     def _solve_box(

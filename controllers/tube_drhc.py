@@ -235,10 +235,9 @@ class TubeDRHC(DRHCController):
         return view
 
     def _prepare_box(self, spec: AgentSpec) -> None:
-        """U over the horizon (N, m), the start of every box of eq. 5.31f, N_f, position axes."""
-        self._u_lo = np.tile(spec.model.u_min, (spec.horizon_steps, 1))
-        self._u_hi = np.tile(spec.model.u_max, (spec.horizon_steps, 1))
+        """N_f, the position axes and μ over the overlap of eq. 5.31f."""
         self._n_followers = len(spec.followers)
+        self._overlap = spec.horizon_steps - 1  # inputs h = 0 … N − 2 of eq. 5.31f
         first, second = spec.model.position_index
         # a basic slice when possible: plan[:, pos] is then a view (the monitor keeps it)
         self._pos: slice | np.ndarray = (
@@ -252,20 +251,21 @@ class TubeDRHC(DRHCController):
         """Use μ (m,) for the manoeuvrability box from now on (Alg. 5.4 lowers it per step)."""
         self.mu = mu
         self._view_key = None  # the leader tubes depend on μ
-        nh = len(self._u_lo)
-        # μ on the overlap h = 0 … N − 2, and no bound beyond it (the last input is free in U)
-        self._mu_rows = np.vstack([np.tile(mu, (nh - 1, 1)), np.full((1, len(mu)), np.inf)])
+        # μ on the overlap (the last input is beyond it: free in U)
+        self._mu_rows = np.tile(mu, (self._overlap, 1))
 
     def manoeuvrability_box(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """Bounds (N, m) of eq. 5.31f around the previous plan's inputs (None before one)."""
+        """Bounds (N − 1, m) of eq. 5.31f on the overlap (None before a previous plan).
+
+        Around the previous plan's inputs u_{t_{k−1}}(t_k + hδ), h = 0 … N − 2; the problem
+        intersects them with U and leaves the last input in U (:data:`~controllers.problem.OwnBox`).
+        ``act`` keeps only finite plans (a non-finite solve is replaced by the fallback).
+        """
         prev = self._prev
-        if prev is None or not np.isfinite(prev.u).all():
+        if prev is None:
             return None
-        ahead = np.concatenate((prev.u[1:], prev.u[-1:]))  # u_{t_{k-1}}(t_k + hδ); last: any
-        lower, upper = ahead - self._mu_rows, ahead + self._mu_rows
-        np.maximum(lower, self._u_lo, out=lower)
-        np.minimum(upper, self._u_hi, out=upper)
-        return lower, upper
+        ahead = prev.u[1:]
+        return ahead - self._mu_rows, ahead + self._mu_rows
 
     def _alpha_now(
         self, obs: Mapping[str, np.ndarray], tubes: Mapping[int, np.ndarray]

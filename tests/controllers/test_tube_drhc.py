@@ -88,6 +88,25 @@ def test_loose_formation_expands_every_offset_keeping_the_shape():
     np.testing.assert_allclose(r[[0, 2]], np.array([3.0, 4.0]) * (5.0 + grow) / 5.0)
 
 
+def test_the_box_covers_the_overlap_and_a_shorter_box_leaves_the_rest_in_u():
+    _, spec, obs = _spec_and_obs()
+    ctrl = make_controller("tube_drhc", spec, 0, mu=0.5)
+    ctrl.act(obs)
+    lower, upper = ctrl.manoeuvrability_box()
+    nh, m = spec.horizon_steps, spec.model.m
+    assert lower.shape == upper.shape == (nh - 1, m)  # eq. 5.31f: h = 0 … N − 2
+    np.testing.assert_allclose(upper - ctrl._prev.u[1:], 0.5)
+    qp = next(iter(ctrl._problems.values()))
+    k = nh * m
+    full = (np.full((nh, m), -0.1), np.full((nh, m), 0.1))
+    lbz, ubz = qp.narrowed_bounds(full)
+    assert np.all(lbz[:k] == -0.1) and np.all(ubz[:k] == 0.1)
+    lbz, ubz = qp.narrowed_bounds((full[0][:-1], full[1][:-1]))
+    assert np.all(lbz[: k - m] == -0.1) and np.all(ubz[: k - m] == 0.1)
+    np.testing.assert_array_equal(lbz[k - m :], qp.lbz[k - m :])  # the last input: U again
+    np.testing.assert_array_equal(ubz[k - m :], qp.ubz[k - m :])
+
+
 def test_fault_view_follows_the_diagnosis_unless_oracle():
     env, spec, obs = _spec_and_obs()
     assert env.diagnosis is not None and "diagnosed_faults" in obs  # tube_lti_6 runs one
