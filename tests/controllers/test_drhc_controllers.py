@@ -268,6 +268,9 @@ def test_stack_theta_layout_for_a_held_target_and_a_trajectory():
     assert held.size == 2 * n + tail and traj.size == n + (nh + 1) * n + tail
     np.testing.assert_array_equal(held[2 * n :], traj[n + (nh + 1) * n :])
     np.testing.assert_array_equal(traj[n : n + (nh + 1) * n].reshape(nh + 1, n), [xc] * (nh + 1))
+    refs_in_theta = held[2 * n : 2 * n + rows * (nh + 1) * n].reshape(rows, nh + 1, n)
+    np.testing.assert_array_equal(refs_in_theta[0, -1], 0.0)  # the NaN tail sample
+    np.testing.assert_array_equal(refs_in_theta[1], refs[1])
 
 
 @pytest.mark.parametrize("scenario", ["formation_lti_3", "hovercraft_6"])
