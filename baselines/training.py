@@ -162,6 +162,11 @@ def _learn_and_save(
     set_random_seed(cfg.seed)
     venv.seed(cfg.seed)
     model = _ppo(cfg, venv)
+    if cfg.tensorboard_log is None:
+        from stable_baselines3.common.logger import Logger
+
+        # SB3's default logger makes an empty /tmp/SB3-<time> directory per learn() call
+        model.set_logger(Logger(folder=None, output_formats=[]))
     t0 = time.perf_counter()
     model.learn(cfg.total_timesteps, tb_log_name=name, progress_bar=cfg.progress_bar)
     seconds = time.perf_counter() - t0

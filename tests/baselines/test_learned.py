@@ -1,4 +1,5 @@
 import pickle
+import tempfile
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -45,7 +46,10 @@ def _fleet_return(policy, seeds, **settings):
     return float(np.mean(total))
 
 
-def test_short_ppo_run_beats_random_and_the_untrained_policy(tmp_path):
+def test_short_ppo_run_beats_random_and_the_untrained_policy(tmp_path, monkeypatch):
+    scratch = tmp_path / "tmp"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))  # where SB3 puts its default logs
     out = tmp_path / "ctrl.zip"
     cfg = ControllerTrainConfig(
         total_timesteps=15_000,
@@ -59,6 +63,7 @@ def test_short_ppo_run_beats_random_and_the_untrained_policy(tmp_path):
     result = train_controller(cfg)
     assert result.agent_steps >= 15_000 and out.exists()
     assert read_metadata(out)["training"]["config"]["out"] == "ctrl.zip"  # not tmp_path's path
+    assert not list(scratch.glob("SB3-*"))  # without tensorboard_log: no SB3 log directory
     seeds = [1000, 1001]
     trained = _fleet_return("ppo", seeds, model=str(out))
     random = _fleet_return(lambda a: RandomController(), seeds)
