@@ -474,6 +474,11 @@ class NonlinearProblem(ShootingNLP):
         if own_box is not None:
             lbw, ubw = self.lbw.copy(), self.ubw.copy()
             lower, upper = np.asarray(own_box[0]), np.asarray(own_box[1])
+            if lower.shape != upper.shape or lower.ndim != 2 or len(lower) > self.nh:
+                raise ValueError(
+                    f"own_box must be (lower, upper) of the same shape (h, {self.m}) with"
+                    f" h <= N = {self.nh}; got {lower.shape} and {upper.shape}"
+                )
             iu = self._iu[0][: len(lower)]  # the first h own inputs (OwnBox)
             lbw[iu] = np.maximum(lbw[iu], lower)
             ubw[iu] = np.minimum(ubw[iu], upper)

@@ -332,6 +332,11 @@ class CondensedQP:
         lower = np.asarray(own_box[0]).reshape(-1)  # the first h own inputs, flat
         upper = np.asarray(own_box[1]).reshape(-1)
         k = len(lower)
+        if k > self.nh * self.m or len(upper) != k:
+            raise ValueError(
+                f"own_box must be (lower, upper) of the same shape (h, {self.m}) with"
+                f" h <= N = {self.nh}; got {np.shape(own_box[0])} and {np.shape(own_box[1])}"
+            )
         lbz, ubz = self._bounds_buffer
         if k < self._narrowed:  # a shorter box than last time: the rest is back to U
             lbz[k : self._narrowed] = self.lbz[k : self._narrowed]

@@ -49,6 +49,10 @@ def test_hovercraft_inputs_satisfy_the_manoeuvrability_constraint(tmp_path, monk
     _, ctrls, checked = _closed_loop("tube_hovercraft_6", 4.0, mu=0.1, tube_starts=1)
     assert checked > 6
     assert sum(c.solver_failures for c in ctrls.values()) == 0
+    nlp = next(iter(ctrls["vehicle_2"]._problems.values()))
+    too_long = (np.zeros((nlp.nh + 1, nlp.m)), np.zeros((nlp.nh + 1, nlp.m)))
+    with pytest.raises(ValueError, match=rf"h <= N = {nlp.nh}"):  # before any solve
+        nlp.solve(np.zeros(1), np.zeros(nlp.n), own_box=too_long)
 
 
 def _spec_and_obs():
@@ -105,6 +109,9 @@ def test_the_box_covers_the_overlap_and_a_shorter_box_leaves_the_rest_in_u():
     assert np.all(lbz[: k - m] == -0.1) and np.all(ubz[: k - m] == 0.1)
     np.testing.assert_array_equal(lbz[k - m :], qp.lbz[k - m :])  # the last input: U again
     np.testing.assert_array_equal(ubz[k - m :], qp.ubz[k - m :])
+    too_long = (np.zeros((nh + 1, m)), np.zeros((nh + 1, m)))
+    with pytest.raises(ValueError, match=rf"h <= N = {nh}; got \({nh + 1}, {m}\)"):
+        qp.narrowed_bounds(too_long)
 
 
 def test_fault_view_follows_the_diagnosis_unless_oracle():
