@@ -22,6 +22,7 @@ from rich.table import Table
 
 from drhc_env import controller as registry
 from drhc_env.env import FleetParallelEnv
+from drhc_env.formatting import flat_summary, format_value
 from drhc_env.runner import EpisodeResult, rollout
 from drhc_env.scenarios import ScenarioConfig, load_scenario
 from drhc_env.scenarios.loader import parse_fault
@@ -223,29 +224,6 @@ def jsonable(value: Any) -> Any:
     return value
 
 
-def _flat(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in summary.items():
-        if isinstance(value, Mapping):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[prefix + key] = value
-    return out
-
-
-def _fmt(value: Any) -> str:
-    if value is None:
-        return "–"
-    if isinstance(value, (bool, np.bool_)):
-        return "yes" if value else "no"
-    if isinstance(value, (int, np.integer)):
-        return str(int(value))
-    if isinstance(value, (float, np.floating)):
-        v = float(value)
-        return "–" if math.isnan(v) else f"{v:.4g}"
-    return str(value)
-
-
 def metrics_table(runs: Sequence[Run]) -> Table:
     """Metrics as rows, one column per controller; best values bold when comparing."""
     first = runs[0][1]
@@ -254,13 +232,13 @@ def metrics_table(runs: Sequence[Run]) -> Table:
     table.add_column("metric", no_wrap=True)
     for name, _, _ in runs:
         table.add_column(name, justify="right")
-    rows = [_flat(r.summary()) for _, r, _ in runs]
+    rows = [flat_summary(r.summary()) for _, r, _ in runs]
     keys: list[str] = []
     for row in rows:
         keys += [k for k in row if k not in keys and k not in ("scenario", "controller")]
     for key in keys:
         values = [row.get(key) for row in rows]
-        cells = [_fmt(v) for v in values]
+        cells = [format_value(v) for v in values]
         if len(runs) > 1 and key in LOWER_IS_BETTER:
             nums = [float(v) for v in values if isinstance(v, (int, float)) and math.isfinite(v)]
             if nums and min(nums) != max(nums):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import html
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -12,15 +13,23 @@ import numpy as np
 from drhc_env.allocator import build_allocator, load_allocator
 from drhc_env.controller import CONTROLLER_GROUP, build_controller, load_plugin
 from drhc_env.env import FleetParallelEnv
+from drhc_env.formatting import flat_summary, format_value
 from drhc_env.metrics import episode_metrics
 
 Policies = Mapping[str, Any] | Callable[[str], Any] | str
 Allocators = Mapping[str, Any] | Callable[[str], Any] | str | None
 
 
-@dataclass
+_HEADLINE = ("formation_error_mean", "cooperation_cost_mean", "collisions", "solver_failures")
+"""The metrics ``repr(EpisodeResult)`` names (the rest is in ``summary()``)."""
+
+
+@dataclass(repr=False)  # the default repr prints every array: ~24 kB for a 3 s episode
 class EpisodeResult:
     """Everything one closed-loop episode produced.
+
+    ``repr`` names the scenario, controller, seed and a few metrics; in a notebook the result
+    shows as a table of :meth:`summary`.
 
     Attributes:
         scenario: Scenario name.
@@ -60,6 +69,31 @@ class EpisodeResult:
     link_delays: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     alloc_ms: np.ndarray = field(default_factory=lambda: np.zeros((0, 0)))
     tubes: np.ndarray | None = None
+
+    def __repr__(self) -> str:
+        flat = flat_summary(self.summary())
+        shown = ", ".join(f"{k}={format_value(flat[k])}" for k in _HEADLINE if k in flat)
+        steps = len(self.states) - 1
+        return (
+            f"<EpisodeResult {self.scenario} · {self.controller} · seed {self.seed} ·"
+            f" {steps} steps: {shown}>"
+        )
+
+    def _repr_html_(self) -> str:
+        """Jupyter's display: :meth:`summary` as a two-column table."""
+        flat = flat_summary(self.summary())
+        for key in ("scenario", "controller", "seed"):  # in the caption
+            flat.pop(key)
+        title = f"{self.scenario} · {self.controller} · seed {self.seed}"
+        rows = "".join(
+            f"<tr><td>{html.escape(k)}</td><td style='text-align:right'>"
+            f"{html.escape(format_value(v))}</td></tr>"
+            for k, v in flat.items()
+        )
+        return (
+            f"<table><caption>EpisodeResult: {html.escape(title)}</caption>"
+            f"<tr><th>metric</th><th>value</th></tr>{rows}</table>"
+        )
 
     def summary(self) -> dict[str, Any]:
         """The flat record ``drhc-bench run --json`` prints (every DESIGN §4 key)."""
