@@ -1,5 +1,5 @@
-"""Network: delays, newest plan per link, conservation, bandwidth model (eqs. 7.37-7.40), the
-fixed-delay fast path and the message view.
+"""Network: delays, newest plan per link, conservation, the fixed-delay fast path, overdue
+delays and the message view (the bandwidth constraint and split: ``test_network_bandwidth.py``).
 
 Networks are built directly; each step k calls ``send(k, plans, shares)`` then ``deliver(k + 1)``.
 A pure-Python model of "newest plan per link" (with delays computed independently from the
@@ -15,7 +15,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import drhc_env
 from drhc_env.network import (
     FaultEvent,
     FaultSchedule,
@@ -24,8 +23,8 @@ from drhc_env.network import (
     Message,
     Network,
 )
-from drhc_env.spaces import project_shares
 from tests.network.newest_plan_model import NONE, NewestPlanModel, assert_conserved
+from tests.network.random_networks import follower_slots, random_arcs, random_shares
 
 INF = 10**9
 PLAN_SHAPE = (3, 2)
@@ -47,28 +46,6 @@ class ScriptedLoss(LossModel):
         mask = self.gen.random(self.n) < self.p
         self.masks.append(mask.copy())
         return mask
-
-
-def random_arcs(rng: np.random.Generator, nv: int) -> np.ndarray:
-    pairs = [(f, li) for f in range(nv) for li in range(nv) if f != li]
-    keep = rng.random(len(pairs)) < 0.6
-    if not keep.any():
-        keep[rng.integers(len(pairs))] = True
-    arcs = np.array([p for p, k in zip(pairs, keep, strict=True) if k], dtype=np.int64)
-    return arcs[rng.permutation(len(arcs))]  # the network must not rely on the order
-
-
-def follower_slots(arcs: np.ndarray, nv: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per link: its slot among the sender's followers sorted by id; per vehicle: N_f."""
-    slot = np.zeros(len(arcs), dtype=np.intp)
-    n_f = np.zeros(nv, dtype=np.intp)
-    for v in range(nv):
-        links = [li for li in range(len(arcs)) if arcs[li, 1] == v]
-        links.sort(key=lambda li: arcs[li, 0])
-        for i, li in enumerate(links):
-            slot[li] = i
-        n_f[v] = len(links)
-    return slot, n_f
 
 
 def equal_split(n_f: np.ndarray) -> np.ndarray:
@@ -176,15 +153,6 @@ def build(case: dict, arcs: np.ndarray, loss: LossModel | None = None, **overrid
     )
     net.reset(np.random.default_rng(case["seed"]))
     return net
-
-
-def random_shares(rng: np.random.Generator, n_f: np.ndarray) -> np.ndarray:
-    """Requested shares (with negatives and over-budget rows) projected as the env does."""
-    f = max(int(n_f.max()), 1)
-    raw = rng.uniform(-0.3, 1.2, (len(n_f), f)) * rng.choice([0.3, 1.0, 3.0], (len(n_f), 1))
-    raw *= np.arange(f)[None, :] < n_f[:, None]  # padding slots are no followers
-    shares, _ = project_shares(raw)
-    return shares
 
 
 # -- 1 + 2: no early delivery, newest plan per link, conservation ------------------------------
@@ -341,148 +309,6 @@ def test_fast_path_invents_no_plans_when_draining(delay):
         assert net.stats()["delivered"] == 3, f"force_general={force_general}"
         assert net.plan_age(12).tolist() == [10], f"force_general={force_general}"
         np.testing.assert_array_equal(net.held_plan[0], np.full(PLAN_SHAPE, 3.0))
-
-
-# -- 3: bandwidth constraint (7.37) -------------------------------------------------------------
-@settings(deadline=None, max_examples=80)
-@given(
-    nv=st.integers(2, 6),
-    k_bytes=st.floats(50.0, 5000.0),
-    b=st.floats(50.0, 5000.0),
-    dt=st.sampled_from([0.05, 0.1, 0.25, 0.5, 1.0, 2.0]),
-    max_delay=st.integers(1, 64),
-    seed=st.integers(0, 2**32 - 1),
-)
-def test_bandwidth_constraint_holds(nv, k_bytes, b, dt, max_delay, seed):
-    rng = np.random.default_rng(seed)
-    arcs = random_arcs(rng, nv)
-    slot, n_f = follower_slots(arcs, nv)
-    net = Network(
-        arcs, nv, PLAN_SHAPE,
-        LinkSettings(dt=dt, channel="bandwidth", packet_bytes=k_bytes, bandwidth=b,
-                     max_delay=max_delay),
-        FaultSchedule(nv),
-    )  # fmt: skip
-    net.reset(np.random.default_rng(seed))
-    for k in range(8):
-        shares = random_shares(rng, n_f)
-        assert (shares >= 0).all()
-        assert (shares.sum(axis=1) <= 1 + 1e-12).all()
-        net.send(k, np.zeros((nv, *PLAN_SHAPE)), shares)
-        d = net.delay
-        assert (d >= 1).all()
-        delivered = d <= max_delay  # longer delays are dropped: they use no bandwidth
-        rate = np.where(delivered, k_bytes / (d * dt), 0.0)  # realised K / τ_ij
-        s = shares[arcs[:, 1], slot]
-        assert (rate <= s * b * (1 + 1e-9)).all()
-        per_sender = np.bincount(arcs[:, 1], rate, nv)
-        assert (per_sender <= b * (1 + 1e-9)).all()  # eq. 7.37
-        assert (net.bandwidth_used <= b * (1 + 1e-9)).all()
-        np.testing.assert_allclose(
-            net.bandwidth_used, np.bincount(arcs[:, 1], s * b, nv), rtol=1e-12, atol=1e-9
-        )
-        # d is the smallest whole number of steps that carries the packet at the share
-        for li in range(len(arcs)):
-            if s[li] > 0 and delivered[li] and d[li] > 1:
-                assert (d[li] - 1) * dt < k_bytes / (s[li] * b) * (1 + 1e-9)
-            if s[li] == 0:
-                assert not delivered[li]
-        net.deliver(k + 1)
-
-
-@settings(deadline=None, max_examples=100)
-@given(
-    rows=st.integers(1, 5),
-    cols=st.integers(1, 5),
-    seed=st.integers(0, 2**32 - 1),
-    scale=st.sampled_from([0.1, 1.0, 10.0]),
-)
-def test_project_shares_lands_in_the_feasible_set(rows, cols, seed, scale):
-    raw = np.random.default_rng(seed).uniform(-1, 1.5, (rows, cols)) * scale
-    s, changed = project_shares(raw)
-    assert (s >= 0).all()
-    assert (s.sum(axis=1) <= 1 + 1e-12).all()
-    feasible = (raw >= 0).all(axis=1) & (raw.sum(axis=1) <= 1)
-    np.testing.assert_array_equal(changed, ~feasible)
-    np.testing.assert_array_equal(s[feasible], raw[feasible])
-    # proportions of the non-negative part are kept
-    pos = np.maximum(raw, 0)
-    for r in range(rows):
-        if pos[r].sum() > 1:
-            np.testing.assert_allclose(s[r], pos[r] / pos[r].sum())
-
-
-# -- 4: equal allocation, τ_ij = N_f K / B (7.40) -----------------------------------------------
-@pytest.mark.parametrize(
-    ("n_followers", "k_bytes", "b", "dt", "steps"),
-    [
-        (1, 1000.0, 500.0, 1.0, 2),
-        (2, 1000.0, 500.0, 1.0, 4),
-        (3, 1000.0, 500.0, 0.5, 12),
-        (4, 250.0, 1000.0, 0.1, 10),
-        (5, 1000.0, 500.0, 2.0, 5),
-    ],
-)
-def test_equal_allocation_gives_nf_k_over_b(n_followers, k_bytes, b, dt, steps):
-    # vehicle 0 sends to 1..n_followers; vehicle 1 has a single follower (0)
-    arcs = np.array([[f, 0] for f in range(1, n_followers + 1)] + [[0, 1]])
-    nv = n_followers + 1
-    net = Network(
-        arcs, nv, PLAN_SHAPE,
-        LinkSettings(dt=dt, channel="bandwidth", packet_bytes=k_bytes, bandwidth=b, max_delay=64),
-        FaultSchedule(nv),
-    )  # fmt: skip
-    net.reset(np.random.default_rng(0))
-    tau = n_followers * k_bytes / b
-    assert steps * dt == pytest.approx(tau)
-    single = max(1, math.ceil(k_bytes / b / dt - 1e-9))
-    for k in range(steps + 3):
-        net.send(k, np.full((nv, *PLAN_SHAPE), float(k)))
-        assert net.delay[:-1].tolist() == [steps] * n_followers
-        assert net.delay[-1] == single
-        np.testing.assert_allclose(net.bandwidth_used[:2], [b, b])
-        net.deliver(k + 1)
-        if k + 1 >= steps:
-            assert net.plan_age(k + 1)[:-1].tolist() == [steps] * n_followers
-    # explicit equal shares are the same as none
-    net2 = Network(
-        arcs, nv, PLAN_SHAPE,
-        LinkSettings(dt=dt, channel="bandwidth", packet_bytes=k_bytes, bandwidth=b, max_delay=64),
-        FaultSchedule(nv),
-    )  # fmt: skip
-    net2.reset(np.random.default_rng(0))
-    eq = np.zeros((nv, n_followers))
-    eq[0] = 1.0 / n_followers
-    eq[1, 0] = 1.0
-    net2.send(0, np.zeros((nv, *PLAN_SHAPE)), eq)
-    assert net2.delay.tolist() == net.delay.tolist()
-
-
-def _no_alloc_actions(env):
-    acts = {}
-    for a in env.agents:
-        sample = env.action_space(a).sample()
-        acts[a] = {"u": sample["u"], "plan": sample["plan"]}
-    return acts
-
-
-def test_bandwidth_3_scenario_uses_the_equal_split():
-    env = drhc_env.parallel_env("bandwidth_3")
-    env.reset(seed=0)
-    for a in env.agents:
-        env.action_space(a).seed(0)
-    for k in range(1, 9):
-        obs, *_ = env.step(_no_alloc_actions(env))
-        assert env.network.delay.tolist() == [4] * 6
-        for o in obs.values():
-            assert o["follower_delays"].tolist() == [4.0, 4.0]
-            if k >= 4:
-                assert o["leader_ages"].tolist() == [4.0, 4.0]
-                assert o["leader_mask"].tolist() == [1.0, 1.0]
-            else:
-                assert o["leader_mask"].tolist() == [0.0, 0.0]
-    np.testing.assert_allclose(env.network.bandwidth_used, [500.0] * 3)
-    env.close()
 
 
 # -- 5: the fixed-delay fast path equals the general queue --------------------------------------
