@@ -73,7 +73,7 @@ def add_sweep_parser(sub: Any) -> None:
     """Register the ``sweep`` subcommand on the ``drhc-bench`` subparsers ``sub``."""
     sw = sub.add_parser(
         "sweep",
-        help="controllers against the message delay (mean ± 95 % CI over seeds)",
+        help="controllers against the message delay (mean ± 95 %% CI over seeds)",
         description="Run every controller at every delay for every seed on one scenario and"
         " tabulate a metric against the delay: the degradation curve of each controller.",
     )

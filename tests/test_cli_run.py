@@ -382,6 +382,21 @@ def test_run_help_documents_the_options(capsys: pytest.CaptureFixture[str]) -> N
         assert option in out
 
 
+def test_every_help_page_prints(capsys: pytest.CaptureFixture[str]) -> None:
+    # argparse expands % in help strings: a bare "95 % CI" once made `drhc-bench --help` crash
+    import argparse
+
+    from drhc_env.cli import build_parser
+
+    (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    for argv in (["--help"], *([name, "--help"] for name in sub.choices)):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        assert exc.value.code == 0, argv
+        assert "usage: drhc-bench" in capsys.readouterr().out
+    assert {"run", "sweep", "perf", "tube", "list"} <= set(sub.choices)
+
+
 def test_run_without_figures_does_not_import_matplotlib() -> None:
     code = (
         "import sys, contextlib, io\n"
