@@ -6,6 +6,7 @@ Run ``drhc-bench --help`` (or ``python -m drhc_env --help``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -342,6 +343,12 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, ValueError) as e:
         _error(e)
         return 2
+    except BrokenPipeError:
+        # The reader left (`drhc-bench run ... --json | head`): stop quietly, as Unix tools do,
+        # and keep the interpreter's last flush of stdout from failing again.
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE
     except OSError as e:
         _error(e)
         return 1

@@ -408,3 +408,24 @@ def test_run_without_figures_does_not_import_matplotlib() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["0", "False"]
+
+
+def test_a_closed_pipe_ends_the_command_quietly() -> None:
+    # `drhc-bench ... | head`: the reader leaves early; no "error: [Errno 32] Broken pipe"
+    code = (
+        "import sys\n"
+        "from drhc_env.cli import main\n"
+        "sys.exit(main(['run', 'formation_lti_3', '-c', 'noncooperative', '--duration', '1',"
+        " '-c', 'drhc', '--json']))\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env={**os.environ, "MPLBACKEND": "Agg"},
+    )
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.close()  # before the first byte: the first write fails with EPIPE
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141, err
+    assert err == ""
