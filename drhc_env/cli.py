@@ -70,9 +70,10 @@ def cmd_list(args: argparse.Namespace, console: Console) -> int:
     if args.json:
         print(json.dumps({"scenarios": rows, **{k: dict(v) for k, v in plugins.items()}}, indent=2))
         return 0
-    table = Table(title="Scenarios")
-    for col in ("name", "vehicles", "model", "graph", "δ [s]", "T [s]", "source"):
-        table.add_column(col)
+    table = Table(title="Scenarios (sampling period δ and horizon T in s)")
+    # Names, counts and times whole (a name is to be typed); model and source fold instead.
+    for col in ("name", "N_v", "model", "graph", "δ", "T", "source"):
+        table.add_column(col, no_wrap=col not in ("model", "source"), overflow="fold")
     for r in rows:
         table.add_row(
             str(r["name"]), str(r["vehicles"]), str(r["model"]), str(r["graph"]),
@@ -81,7 +82,7 @@ def cmd_list(args: argparse.Namespace, console: Console) -> int:
     console.print(table)
     for kind, items in plugins.items():
         t = Table(title=kind.capitalize())
-        t.add_column("name")
+        t.add_column("name", no_wrap=True)
         t.add_column("description")
         for name, doc in items:
             t.add_row(name, doc)

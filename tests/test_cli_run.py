@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+import drhc_env
 import drhc_env.controller as registry
 from drhc_env.cli import main
 from drhc_env.controller import ControllerError
@@ -429,3 +430,15 @@ def test_a_closed_pipe_ends_the_command_quietly() -> None:
     err = proc.stderr.read().decode()
     assert proc.wait(timeout=120) == 141, err
     assert err == ""
+
+
+def test_list_shows_every_scenario_name_whole_in_80_columns(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("COLUMNS", "80")
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert max(len(line) for line in out.splitlines()) <= 80
+    for name in drhc_env.list_scenarios():  # a name is to be typed: never folded or cut
+        assert f" {name} " in out, name
+    assert " tube_hovercraft_6 " in out and " collision_avoidance " in out
