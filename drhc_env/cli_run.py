@@ -231,7 +231,7 @@ def metrics_table(runs: Sequence[Run]) -> Table:
     table = Table(title=f"{first.scenario}: seed {first.seed}, {steps} steps")
     table.add_column("metric", no_wrap=True)
     for name, _, _ in runs:
-        table.add_column(name, justify="right")
+        table.add_column(name, justify="right", overflow="fold")  # a name folds, never cut
     rows = [flat_summary(r.summary()) for _, r, _ in runs]
     keys: list[str] = []
     for row in rows:
