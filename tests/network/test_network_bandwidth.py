@@ -91,6 +91,16 @@ def test_project_shares_lands_in_the_feasible_set(rows, cols, seed, scale):
 
 
 # -- 4: equal allocation, τ_ij = N_f K / B (7.40) -----------------------------------------------
+def _bandwidth_network(arcs: np.ndarray, nv: int, k_bytes: float, b: float, dt: float) -> Network:
+    net = Network(
+        arcs, nv, PLAN_SHAPE,
+        LinkSettings(dt=dt, channel="bandwidth", packet_bytes=k_bytes, bandwidth=b, max_delay=64),
+        FaultSchedule(nv),
+    )  # fmt: skip
+    net.reset(np.random.default_rng(0))
+    return net
+
+
 @pytest.mark.parametrize(
     ("n_followers", "k_bytes", "b", "dt", "steps"),
     [
@@ -105,12 +115,7 @@ def test_equal_allocation_gives_nf_k_over_b(n_followers, k_bytes, b, dt, steps):
     # vehicle 0 sends to 1..n_followers; vehicle 1 has a single follower (0)
     arcs = np.array([[f, 0] for f in range(1, n_followers + 1)] + [[0, 1]])
     nv = n_followers + 1
-    net = Network(
-        arcs, nv, PLAN_SHAPE,
-        LinkSettings(dt=dt, channel="bandwidth", packet_bytes=k_bytes, bandwidth=b, max_delay=64),
-        FaultSchedule(nv),
-    )  # fmt: skip
-    net.reset(np.random.default_rng(0))
+    net = _bandwidth_network(arcs, nv, k_bytes, b, dt)
     tau = n_followers * k_bytes / b
     assert steps * dt == pytest.approx(tau)
     single = max(1, math.ceil(k_bytes / b / dt - 1e-9))
@@ -123,12 +128,7 @@ def test_equal_allocation_gives_nf_k_over_b(n_followers, k_bytes, b, dt, steps):
         if k + 1 >= steps:
             assert net.plan_age(k + 1)[:-1].tolist() == [steps] * n_followers
     # explicit equal shares are the same as none
-    net2 = Network(
-        arcs, nv, PLAN_SHAPE,
-        LinkSettings(dt=dt, channel="bandwidth", packet_bytes=k_bytes, bandwidth=b, max_delay=64),
-        FaultSchedule(nv),
-    )  # fmt: skip
-    net2.reset(np.random.default_rng(0))
+    net2 = _bandwidth_network(arcs, nv, k_bytes, b, dt)
     eq = np.zeros((nv, n_followers))
     eq[0] = 1.0 / n_followers
     eq[1, 0] = 1.0
