@@ -376,7 +376,7 @@ def parse_scenario(raw: Mapping[str, Any], origin: str = "<scenario>") -> Scenar
         ScenarioError: naming the offending key, its value and what was expected.
     """
     try:
-        v.reject_unknown(raw, SECTIONS, origin)
+        v.reject_unknown(raw, SECTIONS, "top-level table")  # the except below names the file
         n = v.integer(raw, "vehicles", "", low=1)
         name, opts, model = _model(raw)
         formation = _formation(raw, n)

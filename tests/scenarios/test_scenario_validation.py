@@ -70,6 +70,7 @@ def test_unknown_top_level_key() -> None:
     msg = _error(_set("colour", "red"))
     assert "colour" in msg
     assert "vehicles" in msg  # lists the allowed keys
+    assert msg.count("tube_lti_6.toml") == 1  # named once ("x.toml: x.toml: …" before)
 
 
 @pytest.mark.parametrize(
