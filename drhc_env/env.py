@@ -259,7 +259,9 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
             options: ``{"initial_state": array (N_v, n)}`` replaces the scenario's start.
         """
         if seed is not None:
-            self._seed_seq = np.random.SeedSequence(seed)
+            if not isinstance(seed, (int, np.integer)) or seed < 0:
+                raise ValueError(f"reset: seed must be None or an integer >= 0, got {seed!r}")
+            self._seed_seq = np.random.SeedSequence(int(seed))
         episode = self._seed_seq.spawn(1)[0]
         init_seq, net_seq, diag_seq = episode.spawn(3)  # (the first two as with spawn(2))
         cfg = self.config

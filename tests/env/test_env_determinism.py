@@ -307,3 +307,16 @@ def test_pickle_fresh_env() -> None:
         run(env, 80, np.random.default_rng(1), seed=2),
         run(clone, 80, np.random.default_rng(1), seed=2),
     )
+
+
+@pytest.mark.parametrize("seed", [-1, 1.5, "3", None])
+def test_bad_seed_names_the_field(seed: Any) -> None:
+    env = drhc_env.parallel_env("formation_lti_3")
+    if seed is None:
+        env.reset(seed=seed)  # continues the current tree
+        env.reset(seed=np.int64(4))  # numpy integers are integers
+        return
+    with pytest.raises(
+        ValueError, match=rf"reset: seed must be None or an integer >= 0, got {seed!r}"
+    ):
+        env.reset(seed=seed)
