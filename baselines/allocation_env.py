@@ -142,7 +142,14 @@ class AllocationParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):  # type: 
 
     def shares_of(self, agent: str, action: Any) -> np.ndarray:
         """The shares (F,) of menu entry ``action`` for ``agent`` (sum 1 over its followers)."""
-        sigma = self.menu[int(np.asarray(action).reshape(-1)[0])]
+        flat = np.asarray(action).reshape(-1)
+        n = len(self.menu)
+        # int() would truncate 1.7 and a negative index would wrap: both say nothing
+        if flat.size != 1 or not (flat[0] == np.floor(flat[0]) and 0 <= flat[0] < n):
+            raise ValueError(
+                f"action of {agent} must be one index of the delay menu, 0..{n - 1}, got {action!r}"
+            )
+        sigma = self.menu[int(flat[0])]
         return menu_shares(sigma, len(self._followers[agent]), *self._budget)
 
     def close(self) -> None:

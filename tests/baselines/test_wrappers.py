@@ -57,6 +57,8 @@ def test_allocation_env_passes_sb3_check_env():
 def test_allocation_env_is_registered_with_gymnasium():
     assert baselines.ENV_ID == "drhc/BandwidthAllocation-v0"
     env = gym.make(baselines.ENV_ID, max_cycles=5)
+    # "module:id" imports the module first: the form that works without `import baselines`
+    assert gym.make(f"baselines:{baselines.ENV_ID}", max_cycles=5).spec.id == baselines.ENV_ID
     gym_check_env(env.unwrapped)
     obs, info = env.reset(seed=3)
     assert env.observation_space.contains(obs) and "ego" in info
@@ -96,6 +98,18 @@ def test_each_menu_entry_yields_its_delays(action, delays):
     d = env.fleet._observations()["vehicle_1"]["follower_delays"]  # ego's outgoing links
     np.testing.assert_array_equal(d, delays)
     np.testing.assert_array_equal(obs[[1, 5]] * env.max_delay, delays)  # the features see them
+
+
+@pytest.mark.parametrize("action", [3, -1, 1.5, [0, 1]])
+def test_an_action_outside_the_menu_is_named(action):
+    # -1 used to pick the last entry (index wrap-around) and 1.5 the second (int() truncation)
+    env = _small_allocation_env(ego=0)
+    env.reset(seed=0)
+    with pytest.raises(
+        ValueError, match=r"action of vehicle_1 must be one index of the delay menu, 0..2"
+    ):
+        env.step(action)
+    env.step(np.int64(2))  # a numpy integer in the menu is fine
 
 
 def test_bad_ego_is_named():
