@@ -16,6 +16,7 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 from baselines.flatten import check_encoding, flat_space, flatten
+from drhc_env.actions import shaped
 from drhc_env.env import FleetParallelEnv
 
 
@@ -80,7 +81,14 @@ class FlatFleetParallelEnv(ParallelEnv[str, np.ndarray, np.ndarray]):  # type: i
 
     def step(self, actions: dict[str, np.ndarray]) -> tuple[Any, ...]:
         """Scale every agent's action to U and step the fleet."""
-        u = {a: unit_to_input(actions[a], self._low, self._high) for a in self.fleet.agents}
+        missing = [a for a in self.fleet.agents if a not in actions]
+        if missing:
+            raise ValueError(f"actions missing for agent(s) {missing}; every live agent must act")
+        m = self._low.shape
+        u = {
+            a: unit_to_input(shaped(a, "u", actions[a], m), self._low, self._high)
+            for a in self.fleet.agents
+        }
         obs, rewards, terms, truncs, infos = self.fleet.step(u)
         self.agents = list(self.fleet.agents)
         return self._flat(obs), rewards, terms, truncs, infos

@@ -35,6 +35,19 @@ def test_flat_fleet_applies_the_scaled_input():
     np.testing.assert_allclose(env.fleet.log.inputs[0], [[10.0, 0.0]] * 3)
 
 
+def test_flat_fleet_names_bad_actions():
+    env = FlatFleetParallelEnv("formation_lti_3", max_cycles=5)
+    env.reset(seed=0)
+    with pytest.raises(
+        ValueError, match=r"action 'u' of vehicle_1: expected shape \(2,\), got \(3,\)"
+    ):
+        env.step({a: np.zeros(3) for a in env.agents})
+    with pytest.raises(ValueError, match=r"actions missing for agent\(s\) \['vehicle_3'\]"):
+        env.step({a: np.zeros(2) for a in env.agents[:2]})
+    with pytest.raises(ValueError, match="contains NaN"):
+        env.step({a: np.array([np.nan, 0.0]) for a in env.agents})
+
+
 def test_unit_maps_to_box_ends():
     lo, hi = np.array([-10.0, 0.0]), np.array([10.0, 10.0])
     np.testing.assert_allclose(unit_to_input(np.array([-1.0, 1.0]), lo, hi), [-10.0, 10.0])
