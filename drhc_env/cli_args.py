@@ -58,8 +58,8 @@ def add_settings_option(p: argparse.ArgumentParser) -> None:
         dest="settings",
         metavar="KEY=VALUE",
         help="controller setting, e.g. --set solver=ipopt (VALUE is parsed as JSON if it can"
-        " be, else taken as text); CONTROLLER.KEY=VALUE sets it for one controller only."
-        " Repeatable",
+        " be, else taken as text); CONTROLLER.KEY=VALUE sets it for one controller only,"
+        " allocator.KEY=VALUE for the --allocator (where the command has one). Repeatable",
     )
 
 

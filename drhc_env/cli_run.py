@@ -42,6 +42,8 @@ LOWER_IS_BETTER = frozenset(
 )
 """Metrics whose best value the compare table shows in bold."""
 Run = tuple[str, EpisodeResult, FleetParallelEnv]
+ALLOCATOR_PREFIX = "allocator"
+"""``--set allocator.KEY=VALUE`` sets a setting of the ``--allocator``."""
 
 
 # -- arguments ---------------------------------------------------------------------------------
@@ -93,12 +95,38 @@ def parse_settings(items: Sequence[str], controllers: Sequence[str]) -> dict[str
     return {c: {**common, **scoped[c]} for c in controllers}
 
 
-def check_allocator(name: str | None) -> None:
-    """Validate ``--allocator`` before any episode runs: it must be registered and load.
+def allocator_settings(
+    items: Sequence[str], allocator: str | None
+) -> tuple[list[str], dict[str, Any]]:
+    """Split ``--set`` items into the controllers' and the allocator's (``allocator.KEY=VALUE``).
 
     Raises:
-        ControllerError: for an unknown allocator (the message lists the registered ones) or
-            one that fails to load.
+        ValueError: for an ``allocator.`` item without ``--allocator`` or with a bad key.
+    """
+    rest: list[str] = []
+    out: dict[str, Any] = {}
+    for item in items:
+        key, eq, value = item.partition("=")
+        owner, _, name = key.strip().partition(".")
+        if owner != ALLOCATOR_PREFIX or not eq:
+            rest.append(item)
+            continue
+        if allocator is None:
+            raise ValueError(f"--set {item!r}: an allocator setting needs --allocator")
+        if not name.isidentifier():
+            raise ValueError(f"--set {item!r}: expected allocator.KEY=VALUE")
+        out[name] = parse_value(value)
+    return rest, out
+
+
+def check_allocator(name: str | None, settings: Mapping[str, Any] | None = None) -> None:
+    """Validate ``--allocator`` and its ``settings`` before any episode runs.
+
+    The allocator must be registered, load, and accept the settings.
+
+    Raises:
+        ControllerError: for an unknown allocator (the message lists the registered ones), one
+            that fails to load, or settings it rejects.
     """
     if name is None:
         return
@@ -110,10 +138,16 @@ def check_allocator(name: str | None) -> None:
             f" (plug-ins register under entry points {registry.ALLOCATOR_GROUP!r})"
         )
     try:
-        known[name].load()
+        cls = known[name].load()
     except Exception as e:
         raise registry.ControllerError(
             f"allocator {name!r} failed to load: {type(e).__name__}: {e}"
+        ) from None
+    try:
+        cls(**(settings or {}))
+    except TypeError as e:  # a constructor without these keyword arguments
+        raise registry.ControllerError(
+            f"allocator {name}: bad settings {dict(settings or {})}: {e}"
         ) from None
 
 
@@ -186,6 +220,7 @@ def run_episodes(
     seed: int,
     on_step: Callable[[str], Callable[[int, int], None] | None] | None = None,
     allocator: str | None = None,
+    allocator_values: Mapping[str, Any] | None = None,
 ) -> list[Run]:
     """Run one episode per controller, each in its own env built from ``cfg``, with ``seed``.
 
@@ -195,6 +230,7 @@ def run_episodes(
         seed: Episode seed (the same for every controller).
         on_step: ``name -> progress(step, total)`` callback factory (or ``None``).
         allocator: Registered bandwidth allocator every vehicle uses (``None``: eq. 7.40).
+        allocator_values: Its settings.
 
     Returns:
         ``(name, result, env)`` per controller; ``result.controller`` is the registry name.
@@ -203,7 +239,7 @@ def run_episodes(
     for name, values in settings.items():
         env = FleetParallelEnv(cfg)
         progress = on_step(name) if on_step is not None else None
-        result = rollout(env, name, seed, progress, allocator, **values)
+        result = rollout(env, name, seed, progress, allocator, allocator_values, **values)
         result.controller = name
         runs.append((name, result, env))
     return runs
@@ -253,15 +289,16 @@ def metrics_table(runs: Sequence[Run]) -> Table:
 def cmd_run(args: argparse.Namespace, console: Console) -> int:
     """``drhc-bench run SCENARIO -c CONTROLLER [-c CONTROLLER ...]``: closed-loop episode(s)."""
     names: list[str] = list(args.controllers)
-    settings = parse_settings(args.settings, names)
-    check_allocator(args.allocator)
+    items, alloc_values = allocator_settings(args.settings, args.allocator)
+    settings = parse_settings(items, names)
+    check_allocator(args.allocator, alloc_values)
     plot = check_figure_output(args.plot, "--plot")
     gif = _check_output(args.gif, "--gif", ["gif"])
     cfg = load_scenario(args.scenario, **scenario_overrides(args))
     check_controllers(settings)
 
     if args.json:
-        runs = run_episodes(cfg, settings, args.seed, allocator=args.allocator)
+        runs = run_episodes(cfg, settings, args.seed, None, args.allocator, alloc_values)
     else:
         err = Console(stderr=True)
         columns = (TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
@@ -272,7 +309,7 @@ def cmd_run(args: argparse.Namespace, console: Console) -> int:
                 task = bar.add_task(name, total=cfg.timing.episode_steps)
                 return lambda k, total: bar.update(task, completed=k, total=total)
 
-            runs = run_episodes(cfg, settings, args.seed, on_step, args.allocator)
+            runs = run_episodes(cfg, settings, args.seed, on_step, args.allocator, alloc_values)
 
     if args.json:
         summaries = [jsonable(r.summary()) for _, r, _ in runs]

@@ -164,11 +164,19 @@ def make_policies(
     return _per_agent(env, policies, seed, named, "policies")
 
 
-def make_allocators(env: FleetParallelEnv, allocators: Allocators, seed: int) -> dict[str, Any]:
+def make_allocators(
+    env: FleetParallelEnv, allocators: Allocators, seed: int, **settings: Any
+) -> dict[str, Any]:
     """Resolve ``allocators`` into one reset allocator per agent (``{}`` for ``None``).
 
-    ``allocators`` is a registered name, a factory ``agent -> allocator`` or a mapping.
+    ``allocators`` is a registered name (built with ``settings``), a factory
+    ``agent -> allocator`` or a mapping.
     """
+    if settings and not isinstance(allocators, str):
+        raise ValueError(
+            f"allocator settings {sorted(settings)} need a registered allocator name;"
+            f" got allocators={allocators!r}"
+        )
     if allocators is None:
         return {}
     if env.action_mode != "plan":
@@ -180,7 +188,7 @@ def make_allocators(env: FleetParallelEnv, allocators: Allocators, seed: int) ->
 
     def named(a: str, i: int) -> Any:
         assert isinstance(allocators, str)
-        return build_allocator(cls, allocators, env.agent_spec(a), seed + i)
+        return build_allocator(cls, allocators, env.agent_spec(a), seed + i, **settings)
 
     return _per_agent(env, allocators, seed, named, "allocators")
 
@@ -191,6 +199,7 @@ def rollout(
     seed: int = 0,
     progress: Callable[[int, int], None] | None = None,
     allocators: Allocators = None,
+    allocator_settings: Mapping[str, Any] | None = None,
     **settings: Any,
 ) -> EpisodeResult:
     """Run one closed-loop episode.
@@ -208,11 +217,13 @@ def rollout(
             registered name, a factory ``agent -> allocator`` or a mapping. Each step the
             runner puts ``allocator.allocate(obs[a], action["plan"])`` into ``action["alloc"]``;
             allocator i is reset with ``seed + i``.
+        allocator_settings: Settings of the allocator when ``allocators`` is a name, e.g.
+            ``{"max_delay": 8}`` for ``"mismatch"``.
         **settings: Controller settings when ``policies`` is a name.
     """
     obs, _ = env.reset(seed=seed)
     ctrls = make_policies(env, policies, seed, **settings)
-    allocs = make_allocators(env, allocators, seed)
+    allocs = make_allocators(env, allocators, seed, **(allocator_settings or {}))
     for c in ctrls.values():
         if hasattr(c, "bind_env"):
             c.bind_env(env)

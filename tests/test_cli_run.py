@@ -442,3 +442,27 @@ def test_list_shows_every_scenario_name_whole_in_80_columns(
     for name in drhc_env.list_scenarios():  # a name is to be typed: never folded or cut
         assert f" {name} " in out, name
     assert " tube_hovercraft_6 " in out and " collision_avoidance " in out
+
+
+def test_allocator_settings_reach_the_allocator(capsys: pytest.CaptureFixture[str]) -> None:
+    base = ["run", "bandwidth_3", "-c", "delayed_drhc", "--duration", "4"]
+    # max_delay=3 cannot serve two followers at K = 1000 B, B = 500 B/s: mismatch says so
+    assert main([*base, "--allocator", "mismatch", "--set", "allocator.max_delay=3"]) == 2
+    assert "mismatch: max_delay=3 steps cannot serve 2 followers" in capsys.readouterr().err
+    assert main([*base, "--allocator", "mismatch", "--set", "allocator.nope=1"]) == 2
+    assert "mismatch: unknown setting(s) ['nope']" in capsys.readouterr().err
+    assert main([*base, "--set", "allocator.max_delay=8"]) == 2
+    assert "an allocator setting needs --allocator" in capsys.readouterr().err
+    args = [*base, "--allocator", "mismatch", "--set", "allocator.max_delay=8", "--json"]
+    assert main(args) == 0
+    assert json.loads(capsys.readouterr().out)["allocator"] == "mismatch"
+
+
+def test_rollout_takes_allocator_settings_for_a_named_allocator() -> None:
+    env = drhc_env.parallel_env("bandwidth_3", duration=2.0)
+    with pytest.raises(ControllerError, match="max_delay=3 steps cannot serve"):
+        drhc_env.rollout(
+            env, "delayed_drhc", allocators="mismatch", allocator_settings={"max_delay": 3}
+        )
+    with pytest.raises(ValueError, match="need a registered allocator name"):
+        drhc_env.rollout(env, "delayed_drhc", allocators=None, allocator_settings={"max_delay": 3})
