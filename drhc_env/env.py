@@ -17,6 +17,7 @@ from pettingzoo import ParallelEnv
 from drhc_env.actions import ActionReader
 from drhc_env.diagnosis.layer import DiagnosisLayer
 from drhc_env.episode_log import EpisodeLog
+from drhc_env.held_input import HeldInputPlans
 from drhc_env.models import VehicleModel
 from drhc_env.network import (
     BernoulliLoss,
@@ -214,8 +215,11 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
             _weights(cfg.costs.R),
             _weights(cfg.costs.S),
         )
-        if action_mode == "u" and self.model.is_lti:
-            self._extrap = self._lti_extrapolation()
+        self._held_input = (  # the plans broadcast in action_mode="u"
+            HeldInputPlans(self.model, self._stepper, self.horizon_steps)
+            if action_mode == "u"
+            else None
+        )
         self._actions = ActionReader(
             self.possible_agents,
             m=self.model.m,
@@ -236,18 +240,27 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
     # -- PettingZoo API --------------------------------------------------------------------
     def observation_space(self, agent: str) -> Any:
         """The observation space of ``agent`` (the same object on every call)."""
-        return self._obs_spaces[agent]
+        try:
+            return self._obs_spaces[agent]
+        except KeyError:
+            raise KeyError(self._unknown(agent)) from None
 
     def action_space(self, agent: str) -> Any:
         """The action space of ``agent`` (the same object on every call)."""
-        return self._act_spaces[agent]
+        try:
+            return self._act_spaces[agent]
+        except KeyError:
+            raise KeyError(self._unknown(agent)) from None
 
     def agent_spec(self, agent: str) -> AgentSpec:
         """What vehicle ``agent`` knows a priori (model, penalties, horizon, leaders, offsets)."""
         try:
             return self._specs[agent]
         except KeyError:
-            raise ValueError(f"unknown agent {agent!r}; agents: {self.possible_agents}") from None
+            raise ValueError(self._unknown(agent)) from None
+
+    def _unknown(self, agent: str) -> str:
+        return f"unknown agent {agent!r}; agents: {self.possible_agents}"
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -318,7 +331,7 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
         self._read_actions(actions)
         k = self.k
         u = np.minimum(np.maximum(self._u, self._u_lo), self._u_hi)  # saturate to U
-        plans = self._plans if self.action_mode == "plan" else self._extrapolate(u)
+        plans = self._plans if self._held_input is None else self._held_input(self.X, u)
         self.network.send(k, plans, self._shares if self._shares_given else None)
         if self.diagnosis is not None:
             self.diagnosis.send(k)
@@ -360,12 +373,18 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
 
     def state(self) -> np.ndarray:
         """The global state: every vehicle's state, concatenated (N_v · n,)."""
+        self._needs_reset("state")
         return np.asarray(self.X, dtype=float).ravel().copy()
+
+    def _needs_reset(self, what: str) -> None:
+        if self.log is None:
+            raise RuntimeError(f"{what}() needs an episode: call reset() first")
 
     def render(self) -> np.ndarray | None:
         """Draw vehicles, graph edges, targets and each vehicle's last broadcast plan."""
         if self.render_mode is None:
             return None
+        self._needs_reset("render")
         if self._renderer is None:
             from drhc_env.render import FleetRenderer
 
@@ -550,32 +569,6 @@ class FleetParallelEnv(ParallelEnv[str, dict[str, np.ndarray], Any]):  # type: i
     def _formation_error(self, x: np.ndarray) -> float:
         """Σ_i E^i(t), eq. 4.9."""
         return float(_total(self._vehicle_error(x), None))
-
-    def _lti_extrapolation(self) -> tuple[np.ndarray, np.ndarray]:
-        ad, bd = self._stepper.ad, self._stepper.bd
-        n, m, h = self.model.n, self.model.m, self.horizon_steps + 1
-        phi = np.empty((h, n, n))
-        gam = np.empty((h, n, m))
-        phi[0], gam[0] = np.eye(n), np.zeros((n, m))
-        for s in range(1, h):
-            phi[s] = ad @ phi[s - 1]
-            gam[s] = ad @ gam[s - 1] + bd
-        return phi, gam
-
-    def _extrapolate(self, u: np.ndarray) -> np.ndarray:
-        """The plan of a vehicle holding u over the horizon (the ``action_mode="u"`` broadcast)."""
-        if self.model.is_lti:
-            phi, gam = self._extrap
-            return np.asarray(
-                np.einsum("hij,vj->vhi", phi, self.X) + np.einsum("hij,vj->vhi", gam, u)
-            )
-        out = np.empty((self.n_vehicles, *self._plan_shape))
-        x = self.X
-        out[:, 0] = x
-        for s in range(1, self._plan_shape[0]):
-            x = self._stepper(x, u)
-            out[:, s] = x
-        return out
 
 
 def parallel_env(

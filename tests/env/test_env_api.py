@@ -242,6 +242,18 @@ def test_agent_spec_unknown_agent() -> None:
         env.agent_spec("vehicle_9")
     with pytest.raises(ValueError):
         env.agent_spec("")
+    for space in (env.observation_space, env.action_space):  # KeyError, as a mapping would
+        with pytest.raises(KeyError, match=r"unknown agent 'vehicle_9'; agents: \['vehicle_1'"):
+            space("vehicle_9")
+
+
+def test_state_and_render_before_reset_say_so() -> None:
+    env = drhc_env.parallel_env("formation_lti_3", render_mode="rgb_array")
+    for call, name in ((env.state, "state"), (env.render, "render")):
+        with pytest.raises(RuntimeError, match=rf"{name}\(\) needs an episode: call reset\(\)"):
+            call()
+    env.reset(seed=0)
+    assert env.state().shape == (12,) and env.render().shape[2] == 3
 
 
 @pytest.mark.parametrize("scenario", ["formation_lti_3", "hovercraft_6", "tube_lti_6"])

@@ -1,0 +1,46 @@
+"""The plan a vehicle broadcasts in ``action_mode="u"``: its input held over the horizon."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+
+class HeldInputPlans:
+    """x_h of every vehicle holding u for h = 0 … N steps from its state (N_v, N + 1, n).
+
+    LTI models use x_h = Φ_h x_0 + Γ_h u with Φ_h = A_d^h and Γ_h = Σ_{j<h} A_d^j B_d,
+    precomputed once; other models step the env's own stepper N times.
+
+    Args:
+        model: The vehicle model.
+        stepper: The env's one-step map F_δ(x, u) (with ``ad``/``bd`` for LTI models).
+        horizon_steps: N.
+    """
+
+    def __init__(self, model: Any, stepper: Any, horizon_steps: int) -> None:
+        self._stepper = stepper
+        self._samples = horizon_steps + 1
+        self._lti: tuple[np.ndarray, np.ndarray] | None = None
+        if model.is_lti:
+            n, m = model.n, model.m
+            phi = np.empty((self._samples, n, n))
+            gam = np.empty((self._samples, n, m))
+            phi[0], gam[0] = np.eye(n), np.zeros((n, m))
+            for s in range(1, self._samples):
+                phi[s] = stepper.ad @ phi[s - 1]
+                gam[s] = stepper.ad @ gam[s - 1] + stepper.bd
+            self._lti = (phi, gam)
+
+    def __call__(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The plans (N_v, N + 1, n) from states ``x`` (N_v, n) under inputs ``u`` (N_v, m)."""
+        if self._lti is not None:
+            phi, gam = self._lti
+            return np.asarray(np.einsum("hij,vj->vhi", phi, x) + np.einsum("hij,vj->vhi", gam, u))
+        out = np.empty((len(x), self._samples, x.shape[-1]))
+        out[:, 0] = x
+        for s in range(1, self._samples):
+            x = self._stepper(x, u)
+            out[:, s] = x
+        return out
