@@ -9,6 +9,7 @@ under ``tensorboard_log`` and SB3's progress bar. The saved zip carries the meta
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -58,6 +59,21 @@ class PPOConfig:
     seed: int = 0
     tensorboard_log: str | None = "results/tensorboard"
     progress_bar: bool = True
+
+    def __post_init__(self) -> None:
+        """Reject values PPO cannot train with, before anything is built or overwritten."""
+        for name in ("total_timesteps", "n_steps", "batch_size", "n_epochs"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
+            raise ValueError(f"learning_rate must be finite and > 0, got {self.learning_rate}")
+        for name in ("lr_final_fraction", "gamma", "gae_lambda"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if not self.net_arch or min(self.net_arch) < 1:
+            raise ValueError(f"net_arch must be positive layer widths, got {self.net_arch}")
+        if getattr(self, "n_copies", 1) < 1:
+            raise ValueError(f"n_copies must be >= 1, got {getattr(self, 'n_copies', 1)}")
 
 
 @dataclass
@@ -288,7 +304,10 @@ def config_from_args(cls: type[Any], argv: list[str] | None = None) -> Any:
             parser.add_argument(flag, type=_none_or(conv), default=f.default)
     ns = vars(parser.parse_args(argv))
     ns = {k: tuple(v) if isinstance(v, list) else v for k, v in ns.items()}
-    return cls(**ns)
+    try:
+        return cls(**ns)
+    except ValueError as e:  # a usage error, before any training (or any model overwritten)
+        parser.error(str(e))
 
 
 def _none_or(conv: Any) -> Any:
