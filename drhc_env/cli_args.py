@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
 
 from drhc_env.diagnosis.config import DIAGNOSIS_MODES
 
@@ -66,3 +69,31 @@ def add_settings_option(p: argparse.ArgumentParser) -> None:
 def add_json_option(p: argparse.ArgumentParser, what: str = "one JSON object") -> None:
     """``--json`` into ``args.json``: the subcommand prints ``what`` on stdout and nothing else."""
     p.add_argument("--json", action="store_true", help=f"print {what}")
+
+
+def positive_int(text: str) -> int:
+    """An argparse ``type``: a whole number >= 1 (the message names the value)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {value}")
+    return value
+
+
+def run_script(main: Callable[[], object]) -> int:
+    """Run a ``scripts/`` entry point: a bad scenario or value prints ``error: …`` and exits 2.
+
+    The same contract as ``drhc-bench``: a person's mistake gets one line naming it, not a
+    traceback. The script's name comes from ``sys.argv[0]``; an ``int`` that ``main`` returns
+    is the exit status.
+    """
+    from drhc_env.scenarios import ScenarioError
+
+    try:
+        code = main()
+    except (ScenarioError, ValueError) as e:
+        print(f"{Path(sys.argv[0]).name}: error: {e}", file=sys.stderr)
+        return 2
+    return code if isinstance(code, int) else 0  # a main that returns its exit status

@@ -18,6 +18,7 @@ import sys
 from rich.console import Console
 
 import drhc_env
+from drhc_env.cli_args import run_script
 from drhc_env.cli_run import jsonable, metrics_table
 from drhc_env.scenarios.loader import parse_fault
 
@@ -73,4 +74,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

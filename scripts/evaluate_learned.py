@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -31,6 +32,7 @@ from baselines.evaluation import RandomController, allocation_rollout, mean_ci
 from baselines.learned import SHIPPED_CONTROLLER
 from baselines.model_bundle import read_metadata
 from baselines.training import rng_seeds
+from drhc_env.cli_args import positive_int, run_script
 from drhc_env.controller import ALLOCATOR_GROUP, registered
 
 METRICS = ("return", "cooperation_cost_mean", "formation_error_mean", "tracking_error_mean")
@@ -101,7 +103,7 @@ def table(title: str, rows: list[dict[str, Any]]) -> Table:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--part", choices=["controller", "allocator", "both"], default="both")
-    p.add_argument("--episodes", type=int, default=10, help="held-out episodes per policy")
+    p.add_argument("--episodes", type=positive_int, default=10, help="held-out episodes per policy")
     p.add_argument("--seed", type=int, default=20_261_213, help="root of the held-out seeds")
     p.add_argument("--controller-model", default=None, help="controller zip (default: shipped)")
     p.add_argument("--allocator-model", default=None, help="allocator zip (default: shipped)")
@@ -132,4 +134,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -34,6 +35,7 @@ from typing import Any
 import numpy as np
 
 import drhc_env
+from drhc_env.cli_args import positive_int, run_script
 from drhc_env.metrics import vehicle_cooperation
 from drhc_env.network.bandwidth import delivery_steps
 
@@ -140,7 +142,9 @@ def plot(history: dict[str, dict[str, Any]], sweep: list[dict[str, Any]], path: 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--seed", type=int, default=22, help="episode of Figs. 7.7-7.8")
-    p.add_argument("--sweep", type=int, default=20, help="initial conditions for Figs. 7.9-7.11")
+    p.add_argument(
+        "--sweep", type=positive_int, default=20, help="initial conditions for Figs. 7.9-7.11"
+    )
     p.add_argument("--duration", type=float, default=None, help="episode length [s] (60)")
     p.add_argument("--jitter-steps", type=int, default=2)
     p.add_argument("--initial-jitter", type=float, default=8.0, help="start scatter [m]")
@@ -200,4 +204,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(run_script(main))

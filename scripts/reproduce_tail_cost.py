@@ -17,10 +17,13 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
 
+from drhc_env.cli_args import positive_int, run_script
+from drhc_env.cli_sweep import parse_int_list
 from drhc_env.sweep import delay_sweep
 
 CONTROLLERS = ("delayed_drhc", "zero_input_tail")
@@ -79,10 +82,10 @@ def main() -> None:
     p.add_argument("--seeds", default="0")
     p.add_argument("--duration", type=float, default=None, help="episode length, s")
     p.add_argument("--out", default="results")
-    p.add_argument("--jobs", type=int, default=1, help="worker processes")
+    p.add_argument("--jobs", type=positive_int, default=1, help="worker processes")
     args = p.parse_args()
-    delays = [int(d) for d in args.delays.split(",")]
-    seeds = [int(s) for s in args.seeds.split(",")]
+    delays = parse_int_list(args.delays, "--delays")
+    seeds = parse_int_list(args.seeds, "--seeds")
     rows = sweep(args.scenario, delays, seeds, args.duration, args.jobs)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -96,4 +99,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -21,12 +21,14 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import drhc_env
+from drhc_env.cli_args import run_script
 from drhc_env.metrics import pair_distances
 
 FIGURES = ("fig5_8", "fig5_13", "fig5_14", "fig5_15", "fig5_17")
@@ -194,4 +196,4 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

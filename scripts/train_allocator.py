@@ -12,10 +12,12 @@ and the ``VecNormalize`` statistics beside it; TensorBoard logs go to ``--tensor
 from __future__ import annotations
 
 import os
+import sys
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from baselines.training import AllocatorTrainConfig, train_allocator, train_from_command_line
+from drhc_env.cli_args import run_script
 
 if __name__ == "__main__":
-    train_from_command_line(AllocatorTrainConfig, train_allocator)
+    sys.exit(run_script(lambda: train_from_command_line(AllocatorTrainConfig, train_allocator)))

@@ -12,10 +12,12 @@ delay ``--delay`` holds on every link. Writes the model zip (with its metadata) 
 from __future__ import annotations
 
 import os
+import sys
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from baselines.training import ControllerTrainConfig, train_controller, train_from_command_line
+from drhc_env.cli_args import run_script
 
 if __name__ == "__main__":
-    train_from_command_line(ControllerTrainConfig, train_controller)
+    sys.exit(run_script(lambda: train_from_command_line(ControllerTrainConfig, train_controller)))
