@@ -95,7 +95,7 @@ def parse_settings(items: Sequence[str], controllers: Sequence[str]) -> dict[str
     return {c: {**common, **scoped[c]} for c in controllers}
 
 
-def allocator_settings(
+def split_allocator_settings(
     items: Sequence[str], allocator: str | None
 ) -> tuple[list[str], dict[str, Any]]:
     """Split ``--set`` items into the controllers' and the allocator's (``allocator.KEY=VALUE``).
@@ -289,7 +289,7 @@ def metrics_table(runs: Sequence[Run]) -> Table:
 def cmd_run(args: argparse.Namespace, console: Console) -> int:
     """``drhc-bench run SCENARIO -c CONTROLLER [-c CONTROLLER ...]``: closed-loop episode(s)."""
     names: list[str] = list(args.controllers)
-    items, alloc_values = allocator_settings(args.settings, args.allocator)
+    items, alloc_values = split_allocator_settings(args.settings, args.allocator)
     settings = parse_settings(items, names)
     check_allocator(args.allocator, alloc_values)
     plot = check_figure_output(args.plot, "--plot")
