@@ -43,7 +43,7 @@ from typing import Any, Self
 import numpy as np
 
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks, theta_layout
-from controllers.problem import OwnBox, Solution
+from controllers.problem import OwnBox, Solution, own_box_bounds
 from drhc_env.models import VehicleModel
 from drhc_env.models.integrate import rk4_step
 from drhc_env.spec import AgentSpec
@@ -473,12 +473,7 @@ class NonlinearProblem(ShootingNLP):
         bounds = None
         if own_box is not None:
             lbw, ubw = self.lbw.copy(), self.ubw.copy()
-            lower, upper = np.asarray(own_box[0]), np.asarray(own_box[1])
-            if lower.shape != upper.shape or lower.ndim != 2 or len(lower) > self.nh:
-                raise ValueError(
-                    f"own_box must be (lower, upper) of the same shape (h, {self.m}) with"
-                    f" h <= N = {self.nh}; got {lower.shape} and {upper.shape}"
-                )
+            lower, upper = own_box_bounds(own_box, self.nh, self.m)
             iu = self._iu[0][: len(lower)]  # the first h own inputs (OwnBox)
             lbw[iu] = np.maximum(lbw[iu], lower)
             ubw[iu] = np.minimum(ubw[iu], upper)

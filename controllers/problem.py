@@ -21,6 +21,23 @@ the h-th stay bounded by U only.
 """
 
 
+def own_box_bounds(own_box: OwnBox, horizon: int, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """``own_box`` as two float arrays (h, m), or a ValueError naming the shapes.
+
+    Args:
+        own_box: (lower, upper) on the first h own inputs.
+        horizon: N, the largest h.
+        m: Inputs per step.
+    """
+    lower, upper = np.asarray(own_box[0], dtype=float), np.asarray(own_box[1], dtype=float)
+    if lower.shape != upper.shape or lower.ndim != 2 or lower.shape[1] != m or len(lower) > horizon:
+        raise ValueError(
+            f"own_box must be (lower, upper) of the same shape (h, {m}) with h <= N = {horizon};"
+            f" got {lower.shape} and {upper.shape}"
+        )
+    return lower, upper
+
+
 @dataclass
 class Solution:
     """A solved (or failed) DRHC problem.

@@ -21,7 +21,7 @@ import numpy as np
 
 from controllers.boxqp import ActiveSet, BoxQP
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks, theta_layout
-from controllers.problem import OwnBox, Solution
+from controllers.problem import OwnBox, Solution, own_box_bounds
 from drhc_env.models import LTIModel
 from drhc_env.spec import AgentSpec
 
@@ -329,14 +329,9 @@ class CondensedQP:
 
     def _narrow(self, own_box: OwnBox) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`narrowed_bounds` in this problem's own buffers, valid until the next solve."""
-        lower = np.asarray(own_box[0]).reshape(-1)  # the first h own inputs, flat
-        upper = np.asarray(own_box[1]).reshape(-1)
+        lower, upper = own_box_bounds(own_box, self.nh, self.m)
+        lower, upper = lower.reshape(-1), upper.reshape(-1)  # the first h own inputs, flat
         k = len(lower)
-        if k > self.nh * self.m or len(upper) != k:
-            raise ValueError(
-                f"own_box must be (lower, upper) of the same shape (h, {self.m}) with"
-                f" h <= N = {self.nh}; got {np.shape(own_box[0])} and {np.shape(own_box[1])}"
-            )
         lbz, ubz = self._bounds_buffer
         if k < self._narrowed:  # a shorter box than last time: the rest is back to U
             lbz[k : self._narrowed] = self.lbz[k : self._narrowed]

@@ -7,6 +7,7 @@ import pickle
 import numpy as np
 import pytest
 
+from controllers.problem import own_box_bounds
 from controllers.tube_drhc import TubeDRHC
 from drhc_env import ControllerError, make_controller, parallel_env, rollout
 from drhc_env.metrics import pair_distances
@@ -112,6 +113,22 @@ def test_the_box_covers_the_overlap_and_a_shorter_box_leaves_the_rest_in_u():
     too_long = (np.zeros((nh + 1, m)), np.zeros((nh + 1, m)))
     with pytest.raises(ValueError, match=rf"h <= N = {nh}; got \({nh + 1}, {m}\)"):
         qp.narrowed_bounds(too_long)
+
+
+@pytest.mark.parametrize(
+    "box",
+    [
+        (np.zeros((3, 2)), np.zeros((3, 3))),  # halves of different shapes
+        (np.zeros((3, 3)), np.zeros((3, 3))),  # 3 inputs per step, the model has 2
+        (np.zeros(6), np.zeros(6)),  # flat
+        (np.zeros((6, 2)), np.zeros((6, 2))),  # longer than N = 5
+    ],
+)
+def test_own_box_bounds_names_a_bad_shape(box):
+    with pytest.raises(ValueError, match=r"own_box must be \(lower, upper\) of the same shape"):
+        own_box_bounds(box, 5, 2)
+    lower, upper = own_box_bounds((np.zeros((5, 2)), np.ones((5, 2))), 5, 2)
+    assert lower.shape == upper.shape == (5, 2)
 
 
 def test_fault_view_follows_the_diagnosis_unless_oracle():
