@@ -89,11 +89,9 @@ def run_script(main: Callable[[], object]) -> int:
     traceback. The script's name comes from ``sys.argv[0]``; an ``int`` that ``main`` returns
     is the exit status.
     """
-    from drhc_env.scenarios import ScenarioError
-
     try:
         code = main()
-    except (ScenarioError, ValueError) as e:
+    except ValueError as e:  # ScenarioError and ControllerError are ValueErrors too
         print(f"{Path(sys.argv[0]).name}: error: {e}", file=sys.stderr)
         return 2
     return code if isinstance(code, int) else 0  # a main that returns its exit status

@@ -130,25 +130,8 @@ def check_allocator(name: str | None, settings: Mapping[str, Any] | None = None)
     """
     if name is None:
         return
-    known = registry.registered(registry.ALLOCATOR_GROUP)
-    if name not in known:
-        names = ", ".join(sorted(known)) or "none"
-        raise registry.ControllerError(
-            f"unknown allocator {name!r}; registered allocators: {names}"
-            f" (plug-ins register under entry points {registry.ALLOCATOR_GROUP!r})"
-        )
-    try:
-        cls = known[name].load()
-    except Exception as e:
-        raise registry.ControllerError(
-            f"allocator {name!r} failed to load: {type(e).__name__}: {e}"
-        ) from None
-    try:
-        cls(**(settings or {}))
-    except TypeError as e:  # a constructor without these keyword arguments
-        raise registry.ControllerError(
-            f"allocator {name}: bad settings {dict(settings or {})}: {e}"
-        ) from None
+    cls = registry.load_plugin(registry.ALLOCATOR_GROUP, "allocator", name)
+    _check_settings(cls, f"allocator {name}", settings or {})
 
 
 def check_controllers(settings: Mapping[str, Mapping[str, Any]]) -> None:
@@ -158,23 +141,17 @@ def check_controllers(settings: Mapping[str, Mapping[str, Any]]) -> None:
         ControllerError: for an unknown name (listing the registered ones), a plug-in that fails
             to load, or settings the controller rejects.
     """
-    known = registry.registered(registry.CONTROLLER_GROUP)
     for name, values in settings.items():
-        if name not in known:
-            names = ", ".join(sorted(known)) or "none (install drhc-env with the 'mpc' extra)"
-            raise registry.ControllerError(
-                f"unknown controller {name!r}; registered controllers: {names}"
-            )
-        try:
-            cls = known[name].load()
-        except Exception as e:
-            raise registry.ControllerError(
-                f"controller {name!r} failed to load: {type(e).__name__}: {e}"
-            ) from None
-        try:
-            cls(**values)
-        except TypeError as e:  # a constructor without these keyword arguments
-            raise registry.ControllerError(f"{name}: bad settings {dict(values)}: {e}") from None
+        cls = registry.load_plugin(registry.CONTROLLER_GROUP, "controller", name)
+        _check_settings(cls, name, values)
+
+
+def _check_settings(cls: Any, owner: str, values: Mapping[str, Any]) -> None:
+    """Construct ``cls(**values)`` once; a constructor without these keywords is a usage error."""
+    try:
+        cls(**values)
+    except TypeError as e:
+        raise registry.ControllerError(f"{owner}: bad settings {dict(values)}: {e}") from None
 
 
 def scenario_overrides(args: argparse.Namespace) -> dict[str, Any]:
