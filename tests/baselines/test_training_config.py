@@ -2,13 +2,10 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from baselines.model_bundle import MODELS_DIR
 from baselines.training import AllocatorTrainConfig, ControllerTrainConfig, config_from_args
 
 
@@ -29,16 +26,12 @@ def test_bad_values_are_named(field: str, value: object, message: str) -> None:
             cls(**{field: value})
 
 
-def test_the_script_options_exit_with_a_usage_error_and_write_nothing(
-    capsys: pytest.CaptureFixture[str],
-) -> None:
-    # `train_controller.py --total-timesteps -5` once trained 0 steps over the shipped model
-    shipped = MODELS_DIR / "ppo_controller_formation_lti_3.zip"
-    before = shipped.stat().st_mtime_ns
+def test_the_script_options_exit_with_a_usage_error(capsys: pytest.CaptureFixture[str]) -> None:
+    # `train_controller.py --total-timesteps -5` once trained 0 steps over the shipped model;
+    # tests/scripts/test_script_errors.py checks that the script itself writes no model
     with pytest.raises(SystemExit) as exc:
         config_from_args(ControllerTrainConfig, ["--total-timesteps", "-5"])
     assert exc.value.code == 2
     assert "error: total_timesteps must be >= 1, got -5" in capsys.readouterr().err
-    assert Path(shipped).stat().st_mtime_ns == before
     cfg = config_from_args(ControllerTrainConfig, ["--total-timesteps", "64", "--net-arch", "8"])
     assert cfg.total_timesteps == 64 and cfg.net_arch == (8,)
