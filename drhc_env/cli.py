@@ -29,6 +29,7 @@ from drhc_env.cli_args import (
 from drhc_env.cli_run import cmd_run, jsonable, scenario_overrides
 from drhc_env.cli_sweep import add_sweep_parser
 from drhc_env.controller import BENCHMARK_GROUP, registered
+from drhc_env.formatting import flat_summary, format_value
 from drhc_env.scenarios import ScenarioError, list_scenarios, load_scenario
 
 PLUGIN_GROUPS = {"controllers": "drhc_env.controllers", "allocators": "drhc_env.allocators"}
@@ -245,18 +246,11 @@ def _print_section(name: str, section: Any, console: Console) -> None:
     t.add_column("measurement")
     t.add_column("value", justify="right")
 
-    def walk(prefix: str, node: Any) -> None:
-        if isinstance(node, dict):
-            for k, v in node.items():
-                walk(f"{prefix}.{k}" if prefix else str(k), v)
-        elif isinstance(node, float):
-            t.add_row(prefix, f"{node:.4g}")
-        elif isinstance(node, list) and all(isinstance(v, float) for v in node):
-            t.add_row(prefix, " … ".join(f"{v:.4g}" for v in node))  # a range (min, max)
+    for key, value in flat_summary(section).items():
+        if isinstance(value, list) and value and all(isinstance(v, float) for v in value):
+            t.add_row(key, " … ".join(format_value(v) for v in value))  # a range (min, max)
         else:
-            t.add_row(prefix, str(node))
-
-    walk("", section)
+            t.add_row(key, format_value(value))
     console.print(t)
 
 

@@ -20,7 +20,7 @@ def flat_summary(summary: Mapping[str, Any], prefix: str = "") -> dict[str, Any]
         if isinstance(value, Mapping):
             out.update(flat_summary(value, f"{prefix}{key}."))
         else:
-            out[prefix + key] = value
+            out[f"{prefix}{key}"] = value  # keys may be numbers (e.g. fleet sizes)
     return out
 
 

@@ -92,6 +92,8 @@ def test_perf_tables_print_a_range_as_its_two_ends() -> None:
     from drhc_env.cli import _print_section
 
     console = Console(record=True, width=100)
-    _print_section("tubes", {"overhead": 0.4215, "overhead_range": [0.0968, 0.5361]}, console)
+    section = {"overhead": 0.4215, "overhead_range": [0.0968, 0.5361], "sizes": {6: 1.25}}
+    _print_section("tubes", section, console)
     text = console.export_text()
     assert "0.4215" in text and "0.0968 … 0.5361" in text
+    assert "sizes.6" in text and "1.25" in text  # nested sections flattened, numeric keys too
