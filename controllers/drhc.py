@@ -349,7 +349,8 @@ class DRHCController:
         """
         spec = self._spec
         assert spec is not None
-        ends = () if self.terminal_set is None else (self.terminal_set,)  # eq. 2.34c / 4.5e
+        ts = self.terminal_set  # eq. 2.34c / 4.5e (with the tails' ends: its second line)
+        ends = () if ts is None else (ts, self.settings.terminal_tails)
         if self._backend == "qp":
             from drhc_env.models import LTIModel
 

@@ -20,8 +20,10 @@ planar speed bound ‖v‖ ≤ v_max at every predicted sample, only when the mo
 
 With a terminal set (``terminal_set=true``, eqs. 2.34c / 4.5e) the own chain's last state meets
 the ellipsoid of Lemma 2.1 / 6.1 exactly, (x_N − x^c_N)′(P/α)(x_N − x^c_N) ≤ 1, one more
-constraint row (:mod:`controllers.terminal_set`); the Gauss–Newton iterations keep only the box,
-so their answer is kept when it meets the constraint and the full SQP decides otherwise.
+constraint row (:mod:`controllers.terminal_set`), and so does the last state of each estimated
+tail about its leader's target (the second line of eq. 4.5e; ``terminal_tails``). The
+Gauss–Newton iterations keep only the box, so their answer is kept when it meets these rows and
+the full SQP decides otherwise.
 
 Every residual of the cost is linear in the decision variables (own_x: x_h − x^c; own_u: u_h;
 couple_ref: x_h − x̂^j_h − r^{ij}; couple_tail: x_h − y_s − r^{ij}; tail_x: y_s − x^{c,j};
@@ -446,6 +448,8 @@ class NonlinearProblem(ShootingNLP):
         target_samples: 1 (the target held over the horizon) or N + 1 (its trajectory).
         terminal: The terminal set Ω of x_N (eq. 2.34c / 4.5e), imposed exactly; ``None``: no
             terminal constraint (the default).
+        terminal_tails: With ``terminal``, also put each estimated tail's last state in its
+            leader's X_f^j (the second line of eq. 4.5e; :mod:`controllers.terminal_set`).
 
     Attributes:
         n, m, nh: State, input and horizon sizes.
@@ -466,6 +470,7 @@ class NonlinearProblem(ShootingNLP):
         settings: Any,
         target_samples: int = 1,
         terminal: TerminalSet | None = None,
+        terminal_tails: bool = True,
     ) -> None:
         n, nh, rows = model.n, spec.horizon_steps, len(pattern)
         # θ = [x0, xc (target_samples, n), refs (rows, nh+1, n), offsets, leader targets, y0]
@@ -484,12 +489,21 @@ class NonlinearProblem(ShootingNLP):
         self._theta_layout = lay
         self._blocks = cost_blocks(spec, self.p, pattern)
         self.terminal = terminal
-        if terminal is not None:  # one row: (x_N − x^c_N)′(P/α)(x_N − x^c_N) ≤ 1
-            self._xc_n = n + (nh * n if target_samples > 1 else 0)
-            self.lbg = np.append(self.lbg, -np.inf)
-            self.ubg = np.append(self.ubg, 1.0)
-            self._shift_g = np.append(self._shift_g, self.ng)
-            self.ng += 1
+        self._xc_n = n + (nh * n if target_samples > 1 else 0)
+        # (chain, θ offset of its centre) of each terminal row (x − x^c)′(P/α)(x − x^c) ≤ 1:
+        # the own x_N (2.34c / 4.5e), then each estimated tail's end (4.5e's second line)
+        self._terminal_rows: list[tuple[int, int]] = []
+        if terminal is not None:
+            self._terminal_rows.append((0, self._xc_n))
+            if terminal_tails:
+                self._terminal_rows += [
+                    (1 + row, lay.leader_xc + row * n) for row, t in enumerate(pattern) if t.tail
+                ]
+            k = len(self._terminal_rows)
+            self.lbg = np.append(self.lbg, np.full(k, -np.inf))
+            self.ubg = np.append(self.ubg, np.ones(k))
+            self._shift_g = np.append(self._shift_g, self.ng + np.arange(k))
+            self.ng += k
         self._build()
         if self.solver_name == "rti" and not self.speed_bounded:
             from controllers.gauss_newton import GaussNewton
@@ -507,14 +521,18 @@ class NonlinearProblem(ShootingNLP):
         return cost
 
     def _extra_constraints(self, xs: list[list[Any]], th: Any) -> list[Any]:
-        """Eq. 2.34c / 4.5e: the terminal level of x_N, scaled by 1/α (bounded by 1)."""
+        """Eq. 2.34c / 4.5e: the terminal levels of x_N and the tails' ends, scaled by 1/α (≤ 1)."""
         ts = self.terminal
         if ts is None:
             return []
         import casadi as ca
 
-        e = xs[0][-1] - th[self._xc_n : self._xc_n + self.n]
-        return [ca.bilin(ca.DM(ts.p / ts.alpha), e, e)]
+        scaled = ca.DM(ts.p / ts.alpha)
+        out = []
+        for chain, centre in self._terminal_rows:
+            e = xs[chain][-1] - th[centre : centre + self.n]
+            out.append(ca.bilin(scaled, e, e))
+        return out
 
     def terminal_level(self, x: np.ndarray, theta: np.ndarray) -> float:
         """(x_N − x^c_N)′P(x_N − x^c_N) / α of the plan ``x`` (0 without a terminal set)."""
@@ -523,6 +541,19 @@ class NonlinearProblem(ShootingNLP):
             return 0.0
         e = x[-1] - theta[self._xc_n : self._xc_n + self.n]
         return float(ts.level(e)) / ts.alpha
+
+    def tails_level(self, w: np.ndarray, theta: np.ndarray) -> float:
+        """The largest (y_d − x^{c,j})′P(y_d − x^{c,j}) / α of the tails' ends in ``w`` (4.5e).
+
+        0 without a terminal set, with ``terminal_tails=False`` or without estimated tails.
+        """
+        ts = self.terminal
+        if ts is None or len(self._terminal_rows) < 2:
+            return 0.0
+        n = self.n
+        ends = np.array([w[self._ix[c][-1]] for c, _ in self._terminal_rows[1:]])
+        centres = np.array([theta[o : o + n] for _, o in self._terminal_rows[1:]])
+        return float(ts.level(ends - centres).max()) / ts.alpha
 
     def _residual(self, blk: CostBlock, us: list[list[Any]], xs: list[list[Any]], th: Any) -> Any:
         """The symbolic residual of one cost block (see :class:`~controllers.cost.CostBlock`)."""
@@ -574,11 +605,13 @@ class NonlinearProblem(ShootingNLP):
                 w[self._z_index] = z
                 sol = self._solution(w, x0, theta)
                 if self.terminal is None or (
-                    sol.success and self.terminal_level(sol.x, theta) <= 1
+                    sol.success
+                    and self.terminal_level(sol.x, theta) <= 1
+                    and self.tails_level(w, theta) <= 1 + NLP_TERMINAL_TOL
                 ):
                     self.gauss_newton_solves += 1
                     return sol
-                # x_N outside Ω: the full SQP (which keeps the terminal row) decides
+                # x_N or a tail's end outside Ω: the full SQP (which keeps the rows) decides
             # the SQP starts where Gauss–Newton stopped (primal only: GN keeps no multipliers)
             self._warm = {
                 "x0": self._cold_start(theta, gn.last_iterate),

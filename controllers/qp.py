@@ -14,8 +14,9 @@ vector θ, and every residual of the cost is affine in (z, θ). Hence
 
 With a terminal set (``terminal_set=true``, eqs. 2.34c / 4.5e) its polytopic inner
 approximation C(x_N − x^c_N) ≤ d (:mod:`controllers.terminal_set`) is one more block of general
-rows: in the fast path's bounds (``_fast_lo``/``_fast_hi``, the last rows of w) and in both DAQP
-workspaces, so a feasible answer has x_N inside the ellipsoid Ω.
+rows, and so is C(y_d − x^{c,j}) ≤ d for the last state of each estimated tail (the second line
+of eq. 4.5e): in the fast path's bounds (``_fast_lo``/``_fast_hi``, the last rows of w) and in
+both DAQP workspaces, so a feasible answer has x_N and every tail's end inside the ellipsoid.
 """
 
 from __future__ import annotations
@@ -29,7 +30,7 @@ from controllers.condensing import LiftedDynamics, SpeedBound, WeightRoots, cond
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks, theta_layout
 from controllers.daqp_qp import CondensedSolves
 from controllers.problem import OwnBox, Solution, own_box_bounds
-from controllers.terminal_set import TerminalSet, condensed_rows
+from controllers.terminal_set import TailEnd, TerminalSet, condensed_rows
 from drhc_env.models import LTIModel
 from drhc_env.spec import AgentSpec
 
@@ -57,6 +58,8 @@ class CondensedQP:
         target_samples: 1 (the target held over the horizon) or N + 1 (its trajectory).
         terminal: The terminal set Ω of x_N (eq. 2.34c / 4.5e), imposed through its inner
             polytope; ``None``: no terminal constraint (the default).
+        terminal_tails: With ``terminal``, also put each estimated tail's last state in its
+            leader's X_f^j (the second line of eq. 4.5e; :mod:`controllers.terminal_set`).
 
     Attributes:
         terminal: The terminal rows (:class:`~controllers.terminal_set.TerminalRows`) or
@@ -72,6 +75,7 @@ class CondensedQP:
         speed_sides: int = 16,
         target_samples: int = 1,
         terminal: TerminalSet | None = None,
+        terminal_tails: bool = True,
     ) -> None:
         stepper = model.make_stepper(spec.dt)
         n, m, nh = model.n, model.m, spec.horizon_steps
@@ -133,7 +137,20 @@ class CondensedQP:
         self.terminal = None
         if terminal is not None:  # x_N − x^c_N, with x^c_N the target's last sample (or held)
             xc_n = lay.xc + (nh * n if target_samples > 1 else 0)
-            self.terminal = condensed_rows(terminal, self._gamma[nh], self._phi[nh], nz, nth, xc_n)
+            ends = tuple(
+                TailEnd(
+                    int(z_off[1 + row]),
+                    lifted.gamma(t, t),
+                    lifted.powers[t],
+                    th_y0 + row * n,
+                    lay.leader_xc + row * n,
+                )
+                for row, t in enumerate(tails)
+                if t and terminal_tails
+            )
+            self.terminal = condensed_rows(
+                terminal, self._gamma[nh], self._phi[nh], nz, nth, xc_n, ends
+            )
         self._fast_maps(cv)
         # DAQP's workspaces (set up on the first constrained solve, shared by every clone)
         self.constrained = CondensedSolves(self._h, self.speed, self.terminal)

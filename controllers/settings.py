@@ -45,6 +45,10 @@ class DRHCSettings:
             itself. An infeasible problem is a counted fallback (eq. 6.8a). Needs an LTI
             linearization that is stabilizable (Assumption 6.1) and a nonlinear model is not
             supported (α needs Chen & Allgöwer's nonlinearity bound). Default off.
+        terminal_tails: With ``terminal_set``, also put the last state of each estimated tail
+            in its leader's terminal set X_f^j (the second line of eq. 4.5e), taken as the own
+            Ω centred on the leader's target x^{c,j} (i does not know j's P^j). ``False``
+            imposes the own line only. Default on.
         terminal_polytope: The QP's inner approximation of Ω: ``"ternary"`` (3ⁿ − 1 faces,
             every direction with entries in {−1, 0, 1} after whitening by P; 69 % of Ω's volume
             for n = 4), ``"octagon"`` (2n² faces, 38 %) or ``"box"`` (2n faces, 20 %).
@@ -60,6 +64,7 @@ class DRHCSettings:
     oracle_diagnosis: bool = False
     use_target_plan: bool = True
     terminal_set: bool = False
+    terminal_tails: bool = True
     terminal_polytope: Literal["ternary", "octagon", "box"] = "ternary"
 
     def __post_init__(self) -> None:

@@ -34,6 +34,15 @@ For n = 4 (the LTI vehicles) Π covers 20.3 % (box), 38.1 % (octagon) and 69.2 %
 
 Hence C = F L′ and d = r√α. :func:`volume_ratio` gives vol Π / vol Ω (the same in y).
 The NLP back-end imposes the ellipsoid itself (a quadratic constraint).
+
+The second line of eq. 4.5e puts each estimated tail's last state, x^{j,i}(t_k + T), in its
+leader's terminal set X_f^j. Vehicle i knows x^{c,j} (its observation's ``leader_targets``, the
+same target the tail cost 4.3c tracks) but not j's own P^j and α^j: Lemma 6.1's P depends on j's
+neighbour count N_l + N_f through Q̃, and an :class:`~drhc_env.spec.AgentSpec` holds only i's.
+As the tail cost already does with P (:func:`~controllers.cost.cost_blocks`: "the fleet is
+homogeneous"), X_f^j is taken as i's own Ω centred on x^{c,j}. It equals j's set when j has as
+many neighbours as i (every vehicle of a complete or ring graph); otherwise it is i's estimate
+of it, as the tail itself is.
 """
 
 from __future__ import annotations
@@ -42,7 +51,7 @@ import itertools
 import math
 from dataclasses import dataclass, field
 from functools import lru_cache
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -241,17 +250,26 @@ class TerminalRows:
     """Π as general rows of a condensed QP: ``a_z`` z ≤ :meth:`upper` (θ) (eq. 2.34c / 4.5e).
 
     With x_N = Φ_N x_0 + Γ_N U and x^c_N read from θ, C(x_N − x^c_N) ≤ d is
-    C Γ_N U ≤ d − C Φ_N x_0 + C x^c_N, linear in z (only its own inputs U) and θ.
+    C Γ_N U ≤ d − C Φ_N x_0 + C x^c_N, linear in z (only its own inputs U) and θ. Each
+    estimated tail's end (the second line of eq. 4.5e) adds C(y_d − x^{c,j}) ≤ d with
+    y_d = A^d y_0 + Γ_d V (:class:`TailEnd`).
 
     Attributes:
-        a_z: C Γ_N padded to z (faces, nz).
-        a_theta: The map of θ (faces, nθ): C Φ_N on x_0, −C on x^c_N.
-        rhs: d (faces,).
+        a_z: C Γ_N padded to z (faces, nz), then the tails' C Γ_d on their V.
+        a_theta: The map of θ (faces, nθ): C Φ_N on x_0, −C on x^c_N; for a tail C A^d on
+            y_0 and −C on x^{c,j}.
+        rhs: d (faces,), repeated per tail.
+        own_rows: How many of the rows are the own x_N's (the rest are the tails').
     """
 
     a_z: np.ndarray
     a_theta: np.ndarray
     rhs: np.ndarray
+    own_rows: int = -1
+
+    def __post_init__(self) -> None:
+        if self.own_rows < 0:
+            object.__setattr__(self, "own_rows", len(self.rhs))
 
     def upper(self, theta: np.ndarray) -> np.ndarray:
         """Right-hand sides d − a_θ θ of this step."""
@@ -263,6 +281,24 @@ class TerminalRows:
         return bool(np.all(self.a_z @ z <= self.upper(theta) + tol))
 
 
+class TailEnd(NamedTuple):
+    """Where an estimated tail's last state y_d = A^d y_0 + Γ_d V sits in a condensed QP.
+
+    Attributes:
+        z_start: Offset of the tail's inputs V (d·m entries) in z.
+        gamma: Γ_d (n, d·m), V's effect on y_d.
+        power: A^d (n, n), y_0's.
+        y0_col: Offset of y_0 (the leader plan's last sample, eq. 4.5c) in θ.
+        xc_col: Offset of the leader's target x^{c,j} in θ.
+    """
+
+    z_start: int
+    gamma: np.ndarray
+    power: np.ndarray
+    y0_col: int
+    xc_col: int
+
+
 def condensed_rows(
     ts: TerminalSet,
     gamma_n: np.ndarray,
@@ -270,6 +306,7 @@ def condensed_rows(
     nz: int,
     ntheta: int,
     xc_col: int,
+    tails: tuple[TailEnd, ...] = (),
 ) -> TerminalRows:
     """:class:`TerminalRows` of ``ts`` for a condensed QP (x_0 at θ[0:n], U first in z).
 
@@ -280,12 +317,22 @@ def condensed_rows(
         nz: Length of z.
         ntheta: Length of θ.
         xc_col: Offset in θ of the target x^c at sample N (or of the held target).
+        tails: The estimated tails whose ends meet X_f^j too (the second line of eq. 4.5e,
+            with X_f^j = ``ts`` centred on x^{c,j}; see the module docstring).
     """
     n, nu = gamma_n.shape
     c = np.asarray(ts.rows)
-    a_z = np.zeros((len(c), nz))
-    a_z[:, :nu] = c @ gamma_n
-    a_theta = np.zeros((len(c), ntheta))
-    a_theta[:, :n] = c @ phi_n
-    a_theta[:, xc_col : xc_col + n] -= c
-    return TerminalRows(a_z, a_theta, np.asarray(ts.rhs).copy())
+    faces = len(c)
+    a_z = np.zeros(((1 + len(tails)) * faces, nz))
+    a_theta = np.zeros((len(a_z), ntheta))
+    a_z[:faces, :nu] = c @ gamma_n
+    a_theta[:faces, :n] = c @ phi_n
+    a_theta[:faces, xc_col : xc_col + n] -= c
+    for k, tail in enumerate(tails, start=1):
+        rows = slice(k * faces, (k + 1) * faces)
+        width = tail.gamma.shape[1]
+        a_z[rows, tail.z_start : tail.z_start + width] = c @ tail.gamma
+        a_theta[rows, tail.y0_col : tail.y0_col + n] = c @ tail.power
+        a_theta[rows, tail.xc_col : tail.xc_col + n] -= c
+    rhs = np.tile(np.asarray(ts.rhs), 1 + len(tails))
+    return TerminalRows(a_z, a_theta, rhs, faces)
