@@ -24,9 +24,11 @@ nonlinear constraint, which the full SQP keeps.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from scipy.linalg.lapack import dposv as _dposv
 
 from controllers.condensing import sqrtm_psd
 from controllers.daqp_qp import DaqpQP
@@ -37,6 +39,9 @@ if TYPE_CHECKING:
 
 _BACKTRACKS = 4
 """Step halvings tried before a step that does not lower the cost ends the iteration."""
+_Q_MAX = 0.99
+"""Contraction of the predicted decrease from one step to the next beyond which the iteration
+is taken not to converge."""
 
 
 class GaussNewton:
@@ -45,7 +50,8 @@ class GaussNewton:
     Args:
         problem: The problem (its chains, cost blocks, bounds and CasADi functions).
         max_iter: Gauss–Newton steps per solve before giving up (the caller's fallback).
-        tol: Converged when the step's largest entry is at most ``tol`` (1 + max |z|).
+        tol: Converged when the cost the iterations would still gain, estimated from the
+            model's predicted decrease and its contraction, is at most ``tol`` × the cost.
 
     Attributes:
         iterations: Steps taken by the last solve.
@@ -53,7 +59,12 @@ class GaussNewton:
         last_iterate: The last solve's final iterate (the full SQP's start when it did not).
     """
 
-    def __init__(self, problem: NonlinearProblem, max_iter: int = 15, tol: float = 1e-5) -> None:
+    def __init__(
+        self,
+        problem: NonlinearProblem,
+        max_iter: int = 15,
+        tol: float = 1e-7,
+    ) -> None:
         self.max_iter, self.tol = int(max_iter), float(tol)
         n, m = problem.n, problem.m
         self.n, self.m = n, m
@@ -66,7 +77,16 @@ class GaussNewton:
         self.nz = int(zc[-1])
         self.lbz = np.tile(problem.model.u_min, self.nz // m)
         self.ubz = np.tile(problem.model.u_max, self.nz // m)
-        self._s_x, self._s_z, self._s_t = _residual_maps(problem, self.nz, int(xc[-1]))
+        s_x, s_z, s_t = _residual_maps(problem, self.nz, int(xc[-1]))
+        self.nx = nx = int(xc[-1])
+        # R = S [X; z; θ] and J = S_x D + S_z, D = ∂X/∂z (block diagonal by chain): a weighted
+        # residual reads a few entries (two or three with diagonal weights), so both products
+        # are gathers of those entries (:class:`_RowSparse`)
+        self._s = _RowSparse(np.hstack([s_x, s_z, s_t]))
+        self._s_x = _RowSparse(s_x)
+        self._s_z = s_z
+        self._point = np.zeros(nx + self.nz + problem.ntheta)  # [X; z; θ]
+        self._d = np.zeros((nx, self.nz))  # D, its off-chain blocks stay zero
         self._qp: DaqpQP | None = None  # one workspace: H changes every step (shared by clones)
         self._z: np.ndarray | None = None  # the warm start (the last solution, shifted)
         self._sense: np.ndarray | None = None
@@ -103,21 +123,37 @@ class GaussNewton:
         self.converged = False
         sense = self._sense
         qp = self._qp
-        sizes: list[float] = []
-        for it in range(1, self.max_iter + 1):
+        last_pred = math.inf
+        limit = self.max_iter
+        for it in range(1, limit + 1):
             self.iterations = it
             jac, res, cost = point
             h = 2.0 * (jac.T @ jac)
             g = 2.0 * (jac.T @ res)
-            if qp is None:
-                qp = self._qp = DaqpQP(h)
-                ans = qp.solve(g, lb - z, ub - z, sense=sense)
-            else:
-                ans = qp.solve(g, lb - z, ub - z, sense=sense, h=h)
-            if not ans.ok:
+            lo, hi = lb - z, ub - z
+            step = _newton_step(h, g, lo, hi)
+            if step is not None:  # the box QP's optimum: its unconstrained minimizer is in the box
+                sense = None
+            else:  # a bound binds: DAQP, warm-started from the last active set
+                if qp is None:
+                    qp = self._qp = DaqpQP(h)
+                    ans = qp.solve(g, lo, hi, sense=sense)
+                else:
+                    ans = qp.solve(g, lo, hi, sense=sense, h=h)
+                if not ans.ok:
+                    break
+                sense = ans.sense
+                step = ans.z
+            # the decrease the Gauss–Newton model predicts for this step, and what is left after
+            # it at the observed contraction q of the predictions (linear convergence: q/(1 − q))
+            pred = max(-float(g @ step + 0.5 * (step @ h @ step)), 0.0)
+            q = min(pred / last_pred, _Q_MAX) if math.isfinite(last_pred) and last_pred > 0 else 0.5
+            left = pred * q / (1.0 - q)
+            target = self.tol * cost + 1e-300
+            if left <= target:  # converged: the last step is taken without another evaluation
+                z = z + step
+                self.converged = True
                 break
-            sense = ans.sense
-            step = ans.z
             for _ in range(_BACKTRACKS):  # the full step, or a fraction that lowers the cost
                 trial = z + step
                 point_trial = self._evaluate(problem, trial, theta)
@@ -127,17 +163,10 @@ class GaussNewton:
             else:
                 break  # no descent: the full SQP takes over
             z, point = trial, point_trial
-            size = float(np.abs(step).max())
-            tol = self.tol * (1.0 + float(np.abs(z).max()))
-            if size <= tol:
-                self.converged = True
+            # linear convergence at rate q: in time, or not?
+            if it >= 5 and (q >= _Q_MAX or left * q ** (limit - it) > target):
                 break
-            # linear convergence at the mean rate of the last three steps: in time, or not?
-            if it >= 5:
-                rate = (size / sizes[-2]) ** 0.5
-                if rate >= 1.0 or size * rate ** (self.max_iter - it) > tol:
-                    break
-            sizes.append(size)
+            last_pred = pred
         self.last_iterate = z
         if not self.converged:
             return None
@@ -183,20 +212,65 @@ class GaussNewton:
         self, problem: NonlinearProblem, z: np.ndarray, theta: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, float]:
         """(J, R, ‖R‖²) at z: one call per chain gives its states and their sensitivities."""
-        n = self.n
-        jac = self._s_z.copy()
-        states = []
+        n, nx, nz = self.n, self.nx, self.nz
+        point, d = self._point, self._d
         for c, length in enumerate(self._chains):
             if not length:
                 continue
             zs, xs = self._z_slices[c], self._x_slices[c]
             chain = problem._chain_jacobians(length)
             chain(theta[self._starts[c] : self._starts[c] + n], z[zs])
-            states.append(chain.states.copy())
-            jac[:, zs] += self._s_x[:, xs] @ chain.sensitivity()
-        x_all = np.concatenate(states) if states else np.zeros(0)
-        res = self._s_x @ x_all + self._s_z @ z + self._s_t @ theta
+            point[xs] = chain.states
+            d[xs, zs] = chain.sensitivity()
+        point[nx : nx + nz] = z
+        point[nx + nz :] = theta
+        res = self._s.times_vector(point)
+        jac = self._s_x.times_matrix(d)
+        jac += self._s_z
         return jac, res, float(res @ res)
+
+
+class _RowSparse:
+    """A matrix with few non-zeros per row, as (column, value) pairs per row (padded with zeros).
+
+    Args:
+        dense: The matrix (rows × columns).
+    """
+
+    def __init__(self, dense: np.ndarray) -> None:
+        rows = len(dense)
+        width = max(1, int((dense != 0).sum(axis=1).max(initial=0)))
+        self.cols = np.zeros((rows, width), dtype=np.intp)
+        self.vals = np.zeros((rows, width))
+        for r in range(rows):
+            nz = np.flatnonzero(dense[r])
+            self.cols[r, : len(nz)] = nz
+            self.vals[r, : len(nz)] = dense[r, nz]
+
+    def times_vector(self, x: np.ndarray) -> np.ndarray:
+        """The product with a vector ``x``."""
+        out: np.ndarray = np.einsum("rk,rk->r", self.vals, x[self.cols])
+        return out
+
+    def times_matrix(self, x: np.ndarray) -> np.ndarray:
+        """The product with a matrix ``x`` (columns × k)."""
+        out: np.ndarray = np.einsum("rk,rkj->rj", self.vals, x[self.cols])
+        return out
+
+
+def _newton_step(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+    """The minimizer −H⁻¹g of ½ s′Hs + g′s when it lies in [lo, hi] (then the box QP's optimum).
+
+    ``None`` when a bound would be violated or H is not numerically positive definite (DAQP
+    decides).
+    """
+    _, solved, info = _dposv(h, -g)  # Cholesky (LAPACK dposv): H = 2J′J is positive definite
+    if info != 0:
+        return None
+    step: np.ndarray = solved
+    if not (np.isfinite(step).all() and (step >= lo).all() and (step <= hi).all()):
+        return None
+    return step
 
 
 def _residual_maps(

@@ -163,6 +163,35 @@ def solver_options(name: str) -> dict[str, Any]:
     raise ValueError(f"unknown nlp_solver {name!r}; use one of {', '.join(NLP_SOLVERS)}")
 
 
+class _BufferedRollout:
+    """x_0, U ↦ (x_0 … x_L) through one CasADi rollout (``mapaccum`` of F_δ) and NumPy buffers.
+
+    Args:
+        fun: The rollout (x_0 (n), U (m × L)) ↦ (x_1 … x_L) (n × L).
+        n, m, length: State and input sizes, L.
+    """
+
+    def __init__(self, fun: Any, n: int, m: int, length: int) -> None:
+        self._start = np.zeros(n)
+        self._inputs = np.zeros(length * m)  # U (m × L) column-major: u_0, u_1, … in turn
+        self._states = np.zeros((length + 1) * n)
+        self._fun = fun  # kept alive: the buffer refers to it
+        self._buffer, self._evaluate = fun.buffer()
+        self._buffer.set_arg(0, memoryview(self._start))  # type: ignore[arg-type]
+        self._buffer.set_arg(1, memoryview(self._inputs))  # type: ignore[arg-type]
+        self._buffer.set_res(0, memoryview(self._states[n:]))  # type: ignore[arg-type]
+        self._shape = (length + 1, n)
+
+    def __call__(self, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """States (L + 1, n), a new array."""
+        self._start[:] = x0
+        self._inputs[:] = u.ravel()
+        self._evaluate()
+        out = self._states.reshape(self._shape).copy()
+        out[0] = x0
+        return out
+
+
 class ShootingNLP:
     """Multiple shooting over independent chains of one model, with a cost given by a subclass.
 
@@ -245,6 +274,7 @@ class ShootingNLP:
         self._step: Any = None
         self._sim: dict[int, Any] = {}
         self._dsim: dict[int, Any] = {}
+        self._rollouts: dict[int, _BufferedRollout] = {}  # _sim[L] through NumPy buffers
         self._gn: GaussNewton | None = None  # "rti" (subclasses that define residuals)
         self.gauss_newton_solves = 0
         # z (every chain's inputs) within w
@@ -268,6 +298,7 @@ class ShootingNLP:
         self._step = discrete_dynamics(self.model, self.dt)
         self._sim = {L: self._step.mapaccum(f"sim{L}", L) for L in set(self._chains) if L}
         self._dsim = {}
+        self._rollouts = {}
         self._solver = self._make_nlpsol("sqpmethod" if self.solver_name == "rti" else
                                          self.solver_name)  # fmt: skip
         self._rescue = None
@@ -356,8 +387,19 @@ class ShootingNLP:
         return out
 
     def _simulate(self, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """States (L + 1, n) from ``x0`` under inputs ``u`` (L, m) through F_δ."""
-        return np.vstack([x0, np.asarray(self._sim[len(u)](x0, u.T)).T])
+        """States (L + 1, n) from ``x0`` under inputs ``u`` (L, m) through F_δ.
+
+        The interpreted rollout ``_sim[L]`` through :meth:`casadi.Function.buffer` on NumPy
+        arrays (the same evaluation as a call, without converting to and from ``DM``).
+        """
+        length = len(u)
+        hit = self._rollouts.get(length)
+        if hit is None:
+            if self._solver is None:
+                self._build()
+            hit = self._rollouts[length] = _BufferedRollout(self._sim[length], self.n, self.m,
+                                                            length)  # fmt: skip
+        return hit(x0, u)
 
     def _active(self, u: np.ndarray) -> bool:
         """Whether any input sits on a bound of U."""
@@ -426,7 +468,9 @@ class ShootingNLP:
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state.update(_solver=None, _rescue=None, _step=None, _sim={}, _dsim={})  # on first solve
+        state.update(
+            _solver=None, _rescue=None, _step=None, _sim={}, _dsim={}, _rollouts={}
+        )  # on first solve
         return state
 
 
