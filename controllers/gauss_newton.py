@@ -9,15 +9,24 @@ With the states eliminated by simulation (single shooting) the problem is
 z = every chain's inputs, X(z) = every chain's simulated states. A Gauss–Newton step solves the
 box QP with H = 2 JᵀJ, g = 2 JᵀR, J = S_x ∂X/∂z + S_z; ∂X/∂z follows from the stage Jacobians
 A_h = ∂F/∂x, B_h = ∂F/∂u along the trajectory (x_{h+1}' = A_h x_h' + B_h u_h'). This is the
-real-time iteration of acados and of Diehl, Bock & Schlöder (SIAM J. Control Optim. 43, 2005):
-started from the previous solution shifted by one step it usually needs one or two steps per
-sample. The iterations stop when a step is small (converged: the fixed point is the NLP's
-KKT point, the optimum of the full SQP); if they will not converge within ``max_iter`` steps
-at the rate of the last two (Gauss–Newton converges linearly, slowly where residuals are large),
-or no fraction of a step decreases the cost, the caller falls back to the full SQP.
+real-time iteration of acados and of Diehl, Bock & Schlöder (SIAM J. Control Optim. 43, 2005),
+started from the previous solution shifted by one step (eq. 6.8a's shifted plan), with a
+convergence check: the iterations stop when the cost they would still gain — the decrease the
+Gauss–Newton model predicts for the next step, times q/(1 − q) for the observed contraction q
+of those predictions (the iteration converges linearly) — is at most ``tol`` (1e-7) of the
+cost; that last step is taken without another evaluation. On hovercraft_6 at d = 5 this is 2–4
+steps a sample, the answer's cost within 2e-7 of the full SQP's optimum on the same problem
+(``tests/controllers/test_gauss_newton.py``) and the closed loop's metrics within 0.1 % of the
+full SQP's (``drhc-bench perf --only solvers`` states the comparison). If the iterations will
+not converge within ``max_iter`` steps at that rate, or no fraction of a step decreases the
+cost, the caller falls back to the full SQP, which also takes every cold start (no plan to
+shift: from zero inputs Gauss–Newton can stop in another local minimum).
 
-CasADi evaluates F_δ and its Jacobians (one call per chain, interpreted: no compiler needed);
-the chain sensitivities, J and the step are NumPy and DAQP (:class:`~controllers.daqp_qp.DaqpQP`).
+Per step: one call per chain of F_δ with its sensitivities (CasADi, compiled to C at first use
+where a compiler exists, :mod:`controllers.compiled_dynamics`), R and J as gathers of the few
+entries each weighted residual reads (``_RowSparse``), and the step as one Cholesky solve
+of the n_z × n_z system when its answer lies in the box (the box QP's optimum then), else
+DAQP (:class:`~controllers.daqp_qp.DaqpQP`) warm-started from the last active set.
 Only models without a planar speed bound qualify (the hovercraft): the bound would be a
 nonlinear constraint, which the full SQP keeps.
 """
@@ -268,7 +277,7 @@ def _newton_step(h: np.ndarray, g: np.ndarray, lo: np.ndarray, hi: np.ndarray) -
     if info != 0:
         return None
     step: np.ndarray = solved
-    if not (np.isfinite(step).all() and (step >= lo).all() and (step <= hi).all()):
+    if not ((step >= lo) & (step <= hi)).all():  # NaN compares False: not in the box
         return None
     return step
 
