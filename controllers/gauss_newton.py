@@ -17,10 +17,14 @@ of those predictions (the iteration converges linearly) — is at most ``tol`` (
 cost; that last step is taken without another evaluation. On hovercraft_6 at d = 5 this is 2–4
 steps a sample, the answer's cost within 2e-7 of the full SQP's optimum on the same problem
 (``tests/controllers/test_gauss_newton.py``) and the closed loop's metrics within 0.1 % of the
-full SQP's (``drhc-bench perf --only solvers`` states the comparison). If the iterations will
-not converge within ``max_iter`` steps at that rate, or no fraction of a step decreases the
-cost, the caller falls back to the full SQP, which also takes every cold start (no plan to
-shift: from zero inputs Gauss–Newton can stop in another local minimum).
+full SQP's (``drhc-bench perf --only solvers`` states the comparison). If the steps shrink too
+slowly to reach 1e-5 (relative) within ``max_iter`` steps at the rate of the last two, or no
+fraction of a step decreases the cost, the caller falls back to the full SQP from the last
+iterate; it also takes every cold start (no plan to shift: from zero inputs Gauss–Newton can
+stop in another local minimum). Which iterate the SQP starts from decides the local minimum
+where residuals are large: with this rule (the one before the convergence check changed)
+tube_hovercraft_6's metrics stay within 0.1 % of what they were; a rule on the predicted
+decrease instead moved its formation error from 60 to 200 (the full SQP alone: 76).
 
 Per step: one call per chain of F_δ with its sensitivities (CasADi, compiled to C at first use
 where a compiler exists, :mod:`controllers.compiled_dynamics`), R and J as gathers of the few
@@ -49,8 +53,10 @@ if TYPE_CHECKING:
 _BACKTRACKS = 4
 """Step halvings tried before a step that does not lower the cost ends the iteration."""
 _Q_MAX = 0.99
-"""Contraction of the predicted decrease from one step to the next beyond which the iteration
-is taken not to converge."""
+"""Largest contraction of the predicted decrease from one step to the next that is used."""
+_STEP_TOL = 1e-5
+"""Steps no larger than this (relative to 1 + max |z|) would end the iterations: when the last
+steps shrink too slowly to get there within ``max_iter``, the full SQP takes over."""
 
 
 class GaussNewton:
@@ -133,6 +139,7 @@ class GaussNewton:
         sense = self._sense
         qp = self._qp
         last_pred = math.inf
+        sizes: list[float] = []
         limit = self.max_iter
         for it in range(1, limit + 1):
             self.iterations = it
@@ -172,9 +179,14 @@ class GaussNewton:
             else:
                 break  # no descent: the full SQP takes over
             z, point = trial, point_trial
-            # linear convergence at rate q: in time, or not?
-            if it >= 5 and (q >= _Q_MAX or left * q ** (limit - it) > target):
-                break
+            # linear convergence at the mean rate of the last two steps: in time, or not?
+            size = float(np.abs(step).max())
+            if it >= 5:
+                rate = (size / sizes[-2]) ** 0.5
+                step_tol = _STEP_TOL * (1.0 + float(np.abs(z).max()))
+                if rate >= 1.0 or size * rate ** (limit - it) > step_tol:
+                    break
+            sizes.append(size)
             last_pred = pred
         self.last_iterate = z
         if not self.converged:
