@@ -64,34 +64,43 @@ def timed_episode(
     """One untimed then one timed episode; per-act times, constrained share, metrics.
 
     Returns:
-        ``_stats`` of every act (ms), ``constrained_share``, ``constrained_mean_ms`` and
-        ``unconstrained_mean_ms``, ``episode_wall_s``, ``solver_failures``, the episode's
-        ``metrics``, and ``per_act_ms`` (the raw times, for callers that aggregate them).
+        ``_stats`` of every act (ms, wall clock), ``cpu_median_ms`` and ``cpu_mean_ms`` (the
+        acting thread's CPU time, which a loaded machine inflates less), ``constrained_share``,
+        ``constrained_mean_ms`` and ``unconstrained_mean_ms``, ``episode_wall_s``,
+        ``solver_failures``, the episode's ``metrics``, and ``per_act_ms`` (the raw times, for
+        callers that aggregate them).
     """
     env = drhc_env.parallel_env(scenario, **overrides)
     drhc_env.rollout(env, controller, seed=0, **(settings or {}))  # builds every problem
     obs, _ = env.reset(seed=0)
     ctrls = make_policies(env, controller, 0, **(settings or {}))
     times: list[float] = []
+    cpu: list[float] = []
     flags: list[bool] = []
-    clock = time.perf_counter
+    clock, cpu_clock = time.perf_counter, time.thread_time
     t0 = clock()
     while env.agents:
         actions = {}
         for a in env.agents:
             c = ctrls[a]
             before = c.constrained_solves
-            start = clock()
+            start, cpu_start = clock(), cpu_clock()
             actions[a] = c.act(obs[a])
             times.append(clock() - start)
+            cpu.append(cpu_clock() - cpu_start)
             flags.append(c.constrained_solves > before)
         obs, *_ = env.step(actions)
     wall = clock() - t0
     ms = np.asarray(times) * 1e3
+    cpu_ms = np.asarray(cpu) * 1e3
     hit = np.asarray(flags)
     assert env.log is not None
     return {
         **_stats(ms),
+        # the acting thread's CPU time: without the time the OS gave other processes (on a
+        # loaded machine a preempted act shows a ~4 ms time slice in the wall clock)
+        "cpu_median_ms": float(np.median(cpu_ms)),
+        "cpu_mean_ms": float(cpu_ms.mean()),
         "constrained_share": float(hit.mean()),
         "constrained_mean_ms": float(ms[hit].mean()) if hit.any() else None,
         "unconstrained_mean_ms": float(ms[~hit].mean()) if (~hit).any() else None,

@@ -20,6 +20,7 @@ def test_quick_solver_benchmark_reports_every_figure() -> None:
                 hov["sqpmethod"]):  # fmt: skip
         assert 0 < sec["median_ms"] <= sec["p95_ms"] <= sec["max_ms"]
         assert sec["mean_ms"] <= sec["max_ms"]
+        assert sec["cpu_median_ms"] > 0 and sec["cpu_mean_ms"] > 0  # the acting thread's CPU
         assert 0.0 <= sec["constrained_share"] <= 1.0
         assert sec["solver_failures"] == 0
     assert r["lti_formation_lti_3_d10"]["constrained_share"] > 0  # the start saturates inputs
