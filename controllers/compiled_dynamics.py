@@ -7,7 +7,8 @@ every coupling pattern, so they are generated as C and compiled once per process
 a private temporary directory, with the system C compiler (CasADi's ``shell`` compiler: ~1 s).
 A compiler is never required: without one, or if compiling fails, the interpreted functions are
 used (about 3–5× slower) and a warning says so once. Set ``DRHC_ENV_NO_COMPILE=1`` to skip
-compiling.
+compiling. :class:`BufferedRollout` calls the (interpreted) plan rollout of
+:class:`~controllers.nlp.NonlinearProblem` the same way, through NumPy buffers.
 """
 
 from __future__ import annotations
@@ -150,4 +151,33 @@ class ChainEvaluator:
     def sensitivity(self) -> np.ndarray:
         """∂(x_1 … x_L)/∂(u_0 … u_{L−1}) of the last evaluation, (L n × L m)."""
         out: np.ndarray = self._g.take(self._sens_index)
+        return out
+
+
+class BufferedRollout:
+    """x_0, U ↦ (x_0 … x_L) through one CasADi rollout (``mapaccum`` of F_δ) and NumPy buffers.
+
+    Args:
+        fun: The rollout (x_0 (n), U (m × L)) ↦ (x_1 … x_L) (n × L).
+        n, m, length: State and input sizes, L.
+    """
+
+    def __init__(self, fun: Any, n: int, m: int, length: int) -> None:
+        self._start = np.zeros(n)
+        self._inputs = np.zeros(length * m)  # U (m × L) column-major: u_0, u_1, … in turn
+        self._states = np.zeros((length + 1) * n)
+        self._fun = fun  # kept alive: the buffer refers to it
+        self._buffer, self._evaluate = fun.buffer()
+        self._buffer.set_arg(0, memoryview(self._start))  # type: ignore[arg-type]
+        self._buffer.set_arg(1, memoryview(self._inputs))  # type: ignore[arg-type]
+        self._buffer.set_res(0, memoryview(self._states[n:]))  # type: ignore[arg-type]
+        self._shape = (length + 1, n)
+
+    def __call__(self, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """States (L + 1, n), a new array."""
+        self._start[:] = x0
+        self._inputs[:] = u.ravel()
+        self._evaluate()
+        out = self._states.reshape(self._shape).copy()
+        out[0] = x0
         return out

@@ -55,7 +55,7 @@ from drhc_env.models.integrate import rk4_step
 from drhc_env.spec import AgentSpec
 
 if TYPE_CHECKING:
-    from controllers.compiled_dynamics import ChainEvaluator
+    from controllers.compiled_dynamics import BufferedRollout, ChainEvaluator
     from controllers.gauss_newton import GaussNewton
 
 RK4_SUBSTEPS = 4
@@ -163,35 +163,6 @@ def solver_options(name: str) -> dict[str, Any]:
     raise ValueError(f"unknown nlp_solver {name!r}; use one of {', '.join(NLP_SOLVERS)}")
 
 
-class _BufferedRollout:
-    """x_0, U ↦ (x_0 … x_L) through one CasADi rollout (``mapaccum`` of F_δ) and NumPy buffers.
-
-    Args:
-        fun: The rollout (x_0 (n), U (m × L)) ↦ (x_1 … x_L) (n × L).
-        n, m, length: State and input sizes, L.
-    """
-
-    def __init__(self, fun: Any, n: int, m: int, length: int) -> None:
-        self._start = np.zeros(n)
-        self._inputs = np.zeros(length * m)  # U (m × L) column-major: u_0, u_1, … in turn
-        self._states = np.zeros((length + 1) * n)
-        self._fun = fun  # kept alive: the buffer refers to it
-        self._buffer, self._evaluate = fun.buffer()
-        self._buffer.set_arg(0, memoryview(self._start))  # type: ignore[arg-type]
-        self._buffer.set_arg(1, memoryview(self._inputs))  # type: ignore[arg-type]
-        self._buffer.set_res(0, memoryview(self._states[n:]))  # type: ignore[arg-type]
-        self._shape = (length + 1, n)
-
-    def __call__(self, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """States (L + 1, n), a new array."""
-        self._start[:] = x0
-        self._inputs[:] = u.ravel()
-        self._evaluate()
-        out = self._states.reshape(self._shape).copy()
-        out[0] = x0
-        return out
-
-
 class ShootingNLP:
     """Multiple shooting over independent chains of one model, with a cost given by a subclass.
 
@@ -274,7 +245,7 @@ class ShootingNLP:
         self._step: Any = None
         self._sim: dict[int, Any] = {}
         self._dsim: dict[int, Any] = {}
-        self._rollouts: dict[int, _BufferedRollout] = {}  # _sim[L] through NumPy buffers
+        self._rollouts: dict[int, BufferedRollout] = {}  # _sim[L] through NumPy buffers
         self._gn: GaussNewton | None = None  # "rti" (subclasses that define residuals)
         self.gauss_newton_solves = 0
         # z (every chain's inputs) within w
@@ -395,9 +366,11 @@ class ShootingNLP:
         length = len(u)
         hit = self._rollouts.get(length)
         if hit is None:
+            from controllers.compiled_dynamics import BufferedRollout
+
             if self._solver is None:
                 self._build()
-            hit = self._rollouts[length] = _BufferedRollout(self._sim[length], self.n, self.m,
+            hit = self._rollouts[length] = BufferedRollout(self._sim[length], self.n, self.m,
                                                             length)  # fmt: skip
         return hit(x0, u)
 
