@@ -57,7 +57,7 @@ from drhc_env.models.integrate import rk4_step
 from drhc_env.spec import AgentSpec
 
 if TYPE_CHECKING:
-    from controllers.compiled_dynamics import ChainEvaluator
+    from controllers.compiled_dynamics import BufferedRollout, ChainEvaluator
     from controllers.gauss_newton import GaussNewton
 
 RK4_SUBSTEPS = 4
@@ -247,6 +247,7 @@ class ShootingNLP:
         self._step: Any = None
         self._sim: dict[int, Any] = {}
         self._dsim: dict[int, Any] = {}
+        self._rollouts: dict[int, BufferedRollout] = {}  # _sim[L] through NumPy buffers
         self._gn: GaussNewton | None = None  # "rti" (subclasses that define residuals)
         self.gauss_newton_solves = 0
         # z (every chain's inputs) within w
@@ -270,6 +271,7 @@ class ShootingNLP:
         self._step = discrete_dynamics(self.model, self.dt)
         self._sim = {L: self._step.mapaccum(f"sim{L}", L) for L in set(self._chains) if L}
         self._dsim = {}
+        self._rollouts = {}
         self._solver = self._make_nlpsol("sqpmethod" if self.solver_name == "rti" else
                                          self.solver_name)  # fmt: skip
         self._rescue = None
@@ -358,8 +360,21 @@ class ShootingNLP:
         return out
 
     def _simulate(self, x0: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """States (L + 1, n) from ``x0`` under inputs ``u`` (L, m) through F_δ."""
-        return np.vstack([x0, np.asarray(self._sim[len(u)](x0, u.T)).T])
+        """States (L + 1, n) from ``x0`` under inputs ``u`` (L, m) through F_δ.
+
+        The interpreted rollout ``_sim[L]`` through :meth:`casadi.Function.buffer` on NumPy
+        arrays (the same evaluation as a call, without converting to and from ``DM``).
+        """
+        length = len(u)
+        hit = self._rollouts.get(length)
+        if hit is None:
+            from controllers.compiled_dynamics import BufferedRollout
+
+            if self._solver is None:
+                self._build()
+            hit = self._rollouts[length] = BufferedRollout(self._sim[length], self.n, self.m,
+                                                            length)  # fmt: skip
+        return hit(x0, u)
 
     def _active(self, u: np.ndarray) -> bool:
         """Whether any input sits on a bound of U."""
@@ -428,7 +443,9 @@ class ShootingNLP:
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        state.update(_solver=None, _rescue=None, _step=None, _sim={}, _dsim={})  # on first solve
+        state.update(
+            _solver=None, _rescue=None, _step=None, _sim={}, _dsim={}, _rollouts={}
+        )  # on first solve
         return state
 
 
