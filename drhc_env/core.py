@@ -26,6 +26,7 @@ from drhc_env.models import VehicleModel
 from drhc_env.network import FaultSchedule, LinkTable, Network, build_effects
 from drhc_env.network.faults import FleetFaultSchedule
 from drhc_env.network.fleets import FleetClock
+from drhc_env.network.payload import HeldInputPayload
 from drhc_env.scenarios import ScenarioConfig, apply_overrides, load_scenario, parse_scenario
 from drhc_env.spaces import action_space, observation_space
 from drhc_env.spec import AgentSpec, cost_weights
@@ -123,6 +124,13 @@ class FleetCore:
         schedule = FaultSchedule(nv, cfg.faults)
         faults = FleetFaultSchedule(schedule, b) if union else schedule
         effects = build_effects(cfg.network.effects)
+        # A union in action_mode="u" sends (x, u) and rebuilds held-input plans where they are
+        # read (drhc_env.network.payload); one fleet sends the plans its episode log records.
+        payload = (
+            HeldInputPayload(self._stepper, n, self.model.m, self.horizon_steps)
+            if union and action_mode == "u" and self.model.is_lti
+            else None
+        )
         # Ch. 3 diagnosis: Healthy/Acknowledgment signals and a diagnoser (None when off).
         self.diagnosis = (
             DiagnosisLayer(cfg.diagnosis, graph, one, channel, faults, effects, caching, self.clock)
@@ -137,6 +145,7 @@ class FleetCore:
             effects,
             signal_rate=None if self.diagnosis is None else self.diagnosis.signal_rate,
             clock=self.clock,
+            payload=payload,
         )
         rows = b * nv
         self._pos = list(self.model.position_index)
@@ -281,7 +290,7 @@ class FleetCore:
         single = self.clock is None
         earliest = local if single else int(local.min())  # type: ignore[union-attr]
         has = links.leader_mask
-        held = net.held_plans(links.leader_link) if plans else None
+        held = net.held_leader_plans() if plans else None
         settle = net.settle_step
         if self._settled is not None and settle is not None and earliest > settle:
             # Fixed delays after the first plans and acks arrived: the bookkeeping is constant.
@@ -313,7 +322,7 @@ class FleetCore:
         tnow = target.copy()
         x = self.X.copy()
         offsets = self._obs_offsets.copy()
-        leader_targets = target[self._obs_leader] * self._has_column
+        leader_targets = target.take(self._obs_leader, axis=0) * self._has_column
         if single:
             t = self._ones_col * (k * self.dt)
         else:

@@ -204,7 +204,7 @@ class LinkTable:
 
     def differences(self, x: np.ndarray) -> np.ndarray:
         """x^i − x^j for every link (n_links, ...) from per-vehicle values ``x`` (N_v, ...)."""
-        out: np.ndarray = x[self.receiver] - x[self.sender]
+        out: np.ndarray = x.take(self.receiver, axis=0) - x.take(self.sender, axis=0)
         return out
 
     def per_receiver(self, values: np.ndarray) -> np.ndarray:

@@ -47,6 +47,7 @@ from drhc_env.network.faults import FaultTimeline
 from drhc_env.network.fleets import FleetClock, fleet_counts
 from drhc_env.network.lane import NONE, MessageLane
 from drhc_env.network.links import LinkTable
+from drhc_env.network.payload import HeldInputPayload, PlanPayload
 
 ACK_BACKUP_DELAY = 2
 """Steps an acknowledgment takes on a backup channel without a fixed delay (one more than on a
@@ -98,6 +99,9 @@ class Network:
             fleets' episode starts. Counters are then (B,) arrays, one per fleet, fleets reset
             on their own (:meth:`reset_fleets`), and a fleet's messages never reach it across
             its reset.
+        payload: What travels for a plan (:mod:`drhc_env.network.payload`; default: the plan
+            itself). :meth:`plan_buffer` and :meth:`send` take payload rows; the ``held_*``
+            readers return plans.
     """
 
     def __init__(
@@ -111,8 +115,11 @@ class Network:
         force_general: bool = False,
         signal_rate: np.ndarray | None = None,
         clock: FleetClock | None = None,
+        payload: PlanPayload | None = None,
     ) -> None:
         self.links = links
+        self.payload = PlanPayload(plan_shape) if payload is None else payload
+        self._stored = self.payload.shape  # one payload row
         self.clock = clock
         self.n_fleets = 1 if clock is None else clock.n_fleets
         self._lane_fleets = None if clock is None else clock.n_fleets  # (B,) counters
@@ -150,6 +157,10 @@ class Network:
         self.needs_positions = self.channel.needs_positions or self.ack_channel.needs_positions
         """Whether :meth:`send` and :meth:`deliver` need the vehicles' positions."""
         self._reverse = LinkSet.reverse_of(links)
+        per = self.n_vehicles // self.n_fleets  # fleet 0's leader slots: every fleet's, shifted
+        first = links.leader_link[:per]
+        senders = np.where(first < self.n_links, links.sender_padded[first], per)
+        self._leader_senders = senders.ravel().astype(np.intp)
         self._all_links = np.ones(self.n_links, dtype=bool)
         self._ring: np.ndarray = np.zeros((0,))  # sized by reset
         self.reset(np.random.default_rng(0))
@@ -165,7 +176,7 @@ class Network:
         self.acks = MessageLane(self.n_links, self.capacity, self._lane_fleets)
         size = self.plans.size
         # One more row than the ring uses: never written, it reads as "no plan" (padding link).
-        ring_shape = (self._ring_rows + 1, self.n_vehicles, *self.plan_shape)
+        ring_shape = (self._ring_rows + 1, self.n_vehicles, *self._stored)
         if self._ring.shape != ring_shape:
             # Rows are read only where _ring_step says they were written this episode, so the
             # ring is allocated once and reused across episodes.
@@ -173,7 +184,7 @@ class Network:
             self._ring_views()
         self._ack_value = filled((size, self.n_links), NONE, np.int64)
         # Index n_links of the *_ext arrays is a padding slot that never holds anything.
-        self._held_ext = np.zeros((self.n_links + 1, *self.plan_shape))
+        self._held_ext = np.zeros((self.n_links + 1, *self._stored))
         # With fixed delays every held plan is still in the ring: then _in_ring is set and
         # _ring_index holds per link (and the padding link) the flat ring row it is in;
         # otherwise _held_ext holds them (see held_plan).
@@ -255,7 +266,7 @@ class Network:
         self._slot_views: list[np.ndarray] = list(self._ring[: self._ring_rows])
 
     def plan_buffer(self, step: int) -> np.ndarray | None:
-        """Where the plans sent at ``step`` will be kept, (N_v, N + 1, n), to write them in place.
+        """Where the payloads sent at ``step`` go, (N_v, *payload shape), to write them in place.
 
         Plans computed into this array and then passed to :meth:`send` are not copied again;
         ``None`` when there is nothing to send (no links). Valid until that :meth:`send`.
@@ -416,32 +427,57 @@ class Network:
         """Copy plans held in the ring into :attr:`held_plan` (before the ring moves on)."""
         if self._in_ring:
             rows = self._ring_flat[self._ring_index[: self.n_links]]
-            self._held_ext[: self.n_links] = rows.reshape(self.n_links, *self.plan_shape)
+            self._held_ext[: self.n_links] = rows.reshape(self.n_links, *self._stored)
             self._in_ring = False
 
     @property
     def held_plan_ext(self) -> np.ndarray:
         """(n_links + 1, N + 1, n) the plan each link holds; row n_links (padding) is zero."""
         self._settle_held()
-        return self._held_ext
+        return self.payload.expand(self._held_ext)
 
     @property
     def held_plan(self) -> np.ndarray:
         """(n_links, N + 1, n) the newest plan each link's receiver holds (zero: none yet)."""
         self._settle_held()
-        return self._held_ext[: self.n_links]
+        return self.payload.expand(self._held_ext[: self.n_links])
 
-    def held_plans(self, slots: np.ndarray) -> np.ndarray:
-        """The held plans of the links ``slots`` (any shape; n_links = padding: zeros), a copy.
+    def _held_rows(self, slots: np.ndarray) -> np.ndarray:
+        """The payload rows (*slots.shape, *payload shape) held on links ``slots`` (a copy).
 
         With fixed delays they are read where they wait in the ring: one gather, no copy of
-        every link's plan at delivery.
+        every link's payload at delivery. ``take`` (a copy per row) rather than fancy indexing:
+        the same rows, several times faster for the large gathers of a union of fleets.
         """
         if not self._in_ring:
-            out: np.ndarray = self._held_ext[slots]
+            out: np.ndarray = self._held_ext.take(slots, axis=0)
             return out
-        flat: np.ndarray = self._ring_flat[self._ring_index[slots]]
-        return flat.reshape(*slots.shape, *self.plan_shape)
+        flat: np.ndarray = self._ring_flat.take(self._ring_index[slots], axis=0)
+        return flat.reshape(*slots.shape, *self._stored)
+
+    def held_plans(self, slots: np.ndarray) -> np.ndarray:
+        """The held plans of the links ``slots`` (any shape; n_links = padding: zeros), a copy."""
+        return self.payload.expand(self._held_rows(slots))
+
+    def held_leader_plans(self) -> np.ndarray:
+        """Every vehicle's held leader plans (N_v, L, N + 1, n): ``held_plans(leader_link)``.
+
+        With fixed equal delays in the steady state every link holds a plan of the same ring
+        row; a union of fleets with held-input payloads then rebuilds them fleet by fleet
+        (:meth:`HeldInputPayload.fleet_plans`), never moving whole plans through memory twice.
+        """
+        payload = self.payload
+        if (
+            self._in_ring
+            and isinstance(payload, HeldInputPayload)
+            and self._static_min == self._static_max
+        ):
+            b = self.n_fleets
+            row = (self._delivered_step - self._static_min) % self._ring_rows
+            source = self._ring[row].reshape(b, self.n_vehicles // b, *self._stored)
+            plans = payload.fleet_plans(source, self._leader_senders)
+            return plans.reshape(self.n_vehicles, -1, *self.plan_shape)
+        return self.held_plans(self.links.leader_link)
 
     def held_plan_samples(self, slots: np.ndarray, index: np.ndarray) -> np.ndarray:
         """Sample ``index`` (same shape as ``slots``) of the held plan of each link ``slots``.
@@ -449,14 +485,18 @@ class Network:
         Returns (*slots.shape, n): x^{j,j}(t_{s + index}) of each leader's newest plan, without
         gathering whole plans.
         """
-        samples, n = self.plan_shape
-        source: np.ndarray
-        if self._in_ring:
-            source, rows = self._ring_flat, self._ring_index[slots]
-        else:
-            source, rows = self._held_ext, slots
-        out: np.ndarray = source.reshape(-1, n)[rows * samples + index]  # one row gather
-        return out
+        if not isinstance(self.payload, HeldInputPayload):
+            samples, n = self.plan_shape
+            source: np.ndarray
+            if self._in_ring:
+                source, rows = self._ring_flat, self._ring_index[slots]
+            else:
+                source, rows = self._held_ext, slots
+            out: np.ndarray = source.reshape(-1, n).take(rows * samples + index, axis=0)
+            return out
+        held = self._held_rows(slots).reshape(-1, *self._stored)
+        picked = self.payload.samples(held, index.reshape(-1), slots.reshape(-1) >= self.n_links)
+        return picked.reshape(*slots.shape, -1)
 
     def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)

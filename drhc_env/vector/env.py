@@ -32,6 +32,7 @@ from gymnasium import spaces
 
 from drhc_env.core import DIAGNOSIS_KEYS, OBSERVATION_KEYS, FleetCore, quadratic, scenario_config
 from drhc_env.network.fleets import FleetGenerators, fleet_sums
+from drhc_env.network.payload import HeldInputPayload
 from drhc_env.scenarios import ScenarioConfig, ScenarioError
 from drhc_env.scenarios.limits import check_memory
 from drhc_env.spaces import project_shares
@@ -135,6 +136,7 @@ class FleetVectorEnv(FleetCore):
         self._u = np.zeros((rows, m))
         self._plans = np.zeros((rows, *self.plan_shape))
         self._broadcast = self._plans
+        self._broadcast_from: tuple[np.ndarray, np.ndarray] | None = None
         self._shares: np.ndarray = self.network.shares
         self._shares_given = False
         self._seeds: list[np.random.SeedSequence] | None = None
@@ -233,6 +235,7 @@ class FleetVectorEnv(FleetCore):
         self._settled = None
         self._plans = np.zeros_like(self._plans)
         self._broadcast = self._plans
+        self._broadcast_from = None
         self._u = np.zeros_like(self._u)
         self._shares = self.network.shares
         self._shares_given = False
@@ -264,12 +267,7 @@ class FleetVectorEnv(FleetCore):
         assert clock is not None
         with np.errstate(over="ignore", invalid="ignore"):  # a diverged fleet about to reset
             u = self.model.saturate(u)
-            plans = (
-                self._plans
-                if self._held_input is None
-                else self._held_input(x0, u, net.plan_buffer(k))
-            )
-            self._broadcast = plans
+            plans = self._outgoing(x0, u, net.plan_buffer(k))
             ranged = net.needs_positions
             pos = x0[:, self._pos] if ranged else None
             net.send(k, plans, self._shares if self._shares_given else None, pos)
@@ -332,6 +330,10 @@ class FleetVectorEnv(FleetCore):
     @property
     def broadcast_plans(self) -> np.ndarray:
         """The plans (B, N_v, N + 1, n) broadcast at the last step (read-only view)."""
+        if self._broadcast_from is not None:  # held-input plans, made when first read
+            assert self._held_input is not None
+            self._broadcast = self._held_input(*self._broadcast_from)
+            self._broadcast_from = None
         view = self._broadcast.reshape(self.n_fleets, self.n_vehicles, *self.plan_shape).view()
         view.flags.writeable = False
         return view
@@ -346,6 +348,26 @@ class FleetVectorEnv(FleetCore):
         """Nothing to release (no renderer)."""
 
     # -- internals -----------------------------------------------------------------------------
+    def _outgoing(self, x: np.ndarray, u: np.ndarray, buffer: np.ndarray | None) -> np.ndarray:
+        """What every vehicle sends this step: its plan, or (x, u) of its held-input plan.
+
+        Args:
+            x: The states (B·N_v, n) at t_k.
+            u: The saturated inputs (B·N_v, m).
+            buffer: The network's row for this step's payloads (written in place), or ``None``.
+        """
+        self._broadcast_from = None
+        if self._held_input is None:
+            self._broadcast = self._plans
+            return self._plans
+        if isinstance(self.network.payload, HeldInputPayload):
+            self._broadcast_from = (x, u)
+            if buffer is None:
+                return np.concatenate([x, u], axis=1)
+            return np.concatenate([x, u], axis=1, out=buffer)
+        self._broadcast = self._held_input(x, u, buffer)
+        return self._broadcast
+
     def _episode_generators(self, fleets: np.ndarray) -> tuple[list[Any], list[Any], list[Any]]:
         """Each reset fleet's next episode: generators for its start, network and diagnosis."""
         assert self._seeds is not None
