@@ -48,9 +48,43 @@ def weights(m: np.ndarray) -> np.ndarray:
 
 
 def quadratic(d: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """‖d‖²_W along the last axis; ``w`` is a diagonal (1-D) or a full matrix."""
-    out: np.ndarray = (d * d) @ w if w.ndim == 1 else ((d @ w) * d).sum(axis=-1)
+    """‖d‖²_W along the last axis; ``w`` is a diagonal (1-D) or a full matrix.
+
+    The diagonal case is ``dot`` (the same BLAS product as ``@``, bit for bit — a test checks
+    it — without the generalized ufunc's overhead).
+    """
+    out: np.ndarray = (d * d).dot(w) if w.ndim == 1 else ((d @ w) * d).sum(axis=-1)
     return out
+
+
+SMALL_STATES = 1e300
+"""Below this Σ x² (|x| < 1e150) every link's ‖x^i − x^j − r^{ij}‖² is finite."""
+
+
+def uncoupled(links: LinkTable, s: np.ndarray) -> bool:
+    """Whether the formation cost vanishes (S = 0) for :func:`vehicle_errors`'s shortcut."""
+    return not s.any() and bool(np.max(np.abs(links.offset), initial=0.0) < 1e150)
+
+
+def vehicle_errors(links: LinkTable, x: np.ndarray, s: np.ndarray, zero: bool) -> np.ndarray:
+    """E^i = Σ_{j ∈ leaders(i)} ‖x^i − x^j − r^{ij}‖²_S per vehicle (eq. 4.9), (rows,).
+
+    Without formation costs (``zero``: :func:`uncoupled`) and with states of moderate size
+    every term is an exact +0 (d² · 0 for a finite d²), so the sums are returned as zeros
+    without computing them; large or non-finite states take the full computation, whose
+    inf · 0 = NaN flags divergence.
+
+    Args:
+        links: The link table of the rows.
+        x: The states (rows, n).
+        s: S as its diagonal (1-D) or a matrix (:func:`weights`).
+        zero: ``uncoupled(links, s)``.
+    """
+    if zero:
+        flat = x.reshape(-1)
+        if flat.dot(flat) < SMALL_STATES:  # False for NaN and inf
+            return np.zeros(len(x))
+    return links.per_receiver(quadratic(links.differences(x) - links.offset, s))
 
 
 def scenario_config(scenario: ScenarioConfig | str, overrides: dict[str, Any]) -> ScenarioConfig:
@@ -171,6 +205,7 @@ class FleetCore:
             weights(cfg.costs.R),
             weights(cfg.costs.S),
         )
+        self._uncoupled = uncoupled(links, self._S)
         self._held_input = (  # the plans broadcast in action_mode="u"
             HeldInputPlans(self.model, self._stepper, self.horizon_steps)
             if action_mode == "u"
@@ -269,8 +304,7 @@ class FleetCore:
     # -- array stages ---------------------------------------------------------------------------
     def _vehicle_error(self, x: np.ndarray) -> np.ndarray:
         """E^i = Σ_{j ∈ leaders(i)} ‖x^i − x^j − r^{ij}‖²_S per vehicle (eq. 4.9)."""
-        links = self.links
-        return links.per_receiver(quadratic(links.differences(x) - links.offset, self._S))
+        return vehicle_errors(self.links, x, self._S, self._uncoupled)
 
     def _formation_error(self, x: np.ndarray) -> float:
         """Σ_i E^i(t), eq. 4.9."""

@@ -164,6 +164,7 @@ class FleetParallelEnv(FleetCore, ParallelEnv[str, dict[str, np.ndarray], Any]):
         self._u = np.zeros((self.n_vehicles, self.model.m))
         self._alloc_projected = 0
         self._alloc_key: bytes | None = None  # the last full-fleet share request, as bytes
+        self._shares_sent: np.ndarray | None = None  # the shares the network holds a copy of
         self._alloc_key_projected = 0
         obs = self._observations()
         self._started = True
@@ -199,7 +200,11 @@ class FleetParallelEnv(FleetCore, ParallelEnv[str, dict[str, np.ndarray], Any]):
         net = self.network
         ranged = net.needs_positions  # (range-dependent effects act on every lane)
         pos = self.X[:, self._pos] if ranged else None
-        net.send(k, plans, self._shares if self._shares_given else None, pos)
+        # Shares go to the network when they changed (a cached request keeps the same array).
+        new_shares = self._shares_given and self._shares is not self._shares_sent
+        net.send(k, plans, self._shares if new_shares else None, pos)
+        if new_shares:
+            self._shares_sent = self._shares
         if self.diagnosis is not None:
             self.diagnosis.send(k, pos)
         self.X = x = self._stepper(self.X, u)
@@ -227,7 +232,7 @@ class FleetParallelEnv(FleetCore, ParallelEnv[str, dict[str, np.ndarray], Any]):
         agents = self.agents
         if diverged:
             stage = np.where(np.isfinite(stage), stage, np.inf)
-        rewards = dict(zip(agents, (-stage).tolist(), strict=True))
+        rewards = {a: -r for a, r in zip(agents, stage.tolist(), strict=True)}  # exact negation
         truncated = k >= self.max_steps
         terminations = dict.fromkeys(agents, diverged)
         truncations = dict.fromkeys(agents, truncated and not diverged)

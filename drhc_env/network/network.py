@@ -161,6 +161,7 @@ class Network:
         first = links.leader_link[:per]
         senders = np.where(first < self.n_links, links.sender_padded[first], per)
         self._leader_senders = senders.ravel().astype(np.intp)
+        self._leader_rows: dict[int, np.ndarray] = {}  # see held_leader_plans
         self._all_links = np.ones(self.n_links, dtype=bool)
         self._ring: np.ndarray = np.zeros((0,))  # sized by reset
         self.reset(np.random.default_rng(0))
@@ -191,6 +192,7 @@ class Network:
         self._in_ring = False
         self._ring_index = np.zeros(self.n_links + 1, dtype=np.intp)
         self._ring_index[-1] = self._ring_rows * self.n_vehicles  # the zero row
+        self._held_index = self._ring_index[: self.n_links]
         self.acked_ext = filled(self.n_links + 1, NONE, np.int64)
         self.acked_sent = self.acked_ext[: self.n_links]
         self._held_before = filled(self.n_links, NONE, np.int64)
@@ -378,7 +380,6 @@ class Network:
         Same result as the general lane (a test checks it), in a handful of array operations.
         """
         assert self._static is not None
-        sent: np.ndarray = step - self._static
         run_start = self._run_start
         if self.clock is not None:  # a union: runs start again where a fleet reset
             run_start = max(run_start, self.clock.latest)
@@ -389,17 +390,18 @@ class Network:
         )
         self._delivered_step = step
         changed: np.ndarray
-        if steady:  # every link gets the plan sent d_l steps ago (the usual case)
+        if steady:  # every link gets the plan sent d steps ago (the usual case)
             changed = self._all_links
-            held = self._ring_index[: self.n_links]  # the plans stay in the ring (no copy)
-            np.remainder(sent, self._ring_rows, out=held)
-            held *= self.n_vehicles
-            held += self.sender
+            d = self._static_min  # fixed delays are the same on every link
+            row = (step - d) % self._ring_rows
+            # the plans stay in the ring (no copy): _ring_index[:n_links] points at them
+            np.add(self.sender, row * self.n_vehicles, out=self._held_index)
             self._in_ring = True
-            self.plans.held_sent[:] = sent
+            self.plans.held_sent.fill(step - d)
             self.plans.counts["delivered"] += self.links_per_fleet
         else:  # warm-up, repeated or draining deliveries: only plans actually sent and newer
             self._settle_held()
+            sent: np.ndarray = step - self._static
             really_sent = self._ring_step[sent % self._ring_rows] == sent
             # (in a union: sent in the receiving fleet's current episode)
             start = 0 if self.clock is None else np.repeat(self.clock.start, self.links_per_fleet)
@@ -420,8 +422,8 @@ class Network:
 
         Every acknowledgment then takes exactly one step over the reverse link.
         """
-        self.acked_sent[:] = self._held_before
-        self._held_before[:] = self.plans.held_sent
+        np.copyto(self.acked_sent, self._held_before)
+        np.copyto(self._held_before, self.plans.held_sent)
 
     def _settle_held(self) -> None:
         """Copy plans held in the ring into :attr:`held_plan` (before the ring moves on)."""
@@ -452,7 +454,7 @@ class Network:
         if not self._in_ring:
             out: np.ndarray = self._held_ext.take(slots, axis=0)
             return out
-        flat: np.ndarray = self._ring_flat.take(self._ring_index[slots], axis=0)
+        flat: np.ndarray = self._ring_flat.take(self._ring_index.take(slots), axis=0)
         return flat.reshape(*slots.shape, *self._stored)
 
     def held_plans(self, slots: np.ndarray) -> np.ndarray:
@@ -466,18 +468,22 @@ class Network:
         row; a union of fleets with held-input payloads then rebuilds them fleet by fleet
         (:meth:`HeldInputPayload.fleet_plans`), never moving whole plans through memory twice.
         """
+        if not self._in_ring:
+            return self.held_plans(self.links.leader_link)
         payload = self.payload
-        if (
-            self._in_ring
-            and isinstance(payload, HeldInputPayload)
-            and self._static_min == self._static_max
-        ):
+        row = (self._delivered_step - self._static_min) % self._ring_rows  # delays are equal
+        if isinstance(payload, HeldInputPayload):
             b = self.n_fleets
-            row = (self._delivered_step - self._static_min) % self._ring_rows
             source = self._ring[row].reshape(b, self.n_vehicles // b, *self._stored)
             plans = payload.fleet_plans(source, self._leader_senders)
             return plans.reshape(self.n_vehicles, -1, *self.plan_shape)
-        return self.held_plans(self.links.leader_link)
+        rows = self._leader_rows.get(row)
+        if rows is None:  # the ring rows of every leader slot when plans were sent at ``row``
+            rows = self._ring_index.take(self.links.leader_link)
+            if rows.size * self._ring_rows <= 2**22:  # small enough to keep (one per row)
+                self._leader_rows[row] = rows
+        held: np.ndarray = self._ring_flat.take(rows, axis=0)
+        return held.reshape(*rows.shape, *self.plan_shape)
 
     def held_plan_samples(self, slots: np.ndarray, index: np.ndarray) -> np.ndarray:
         """Sample ``index`` (same shape as ``slots``) of the held plan of each link ``slots``.
@@ -489,7 +495,7 @@ class Network:
             samples, n = self.plan_shape
             source: np.ndarray
             if self._in_ring:
-                source, rows = self._ring_flat, self._ring_index[slots]
+                source, rows = self._ring_flat, self._ring_index.take(slots)
             else:
                 source, rows = self._held_ext, slots
             out: np.ndarray = source.reshape(-1, n).take(rows * samples + index, axis=0)
@@ -504,6 +510,7 @@ class Network:
         self._ring_views()
         self.acked_sent = self.acked_ext[: self.n_links]
         self.delay = self.delay_ext[: self.n_links]
+        self._held_index = self._ring_index[: self.n_links]
 
     # -- inspection ---------------------------------------------------------------------------
     def plan_age(self, step: int) -> np.ndarray:
