@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-CHUNK_ROWS = 256
+CHUNK_ROWS = 1024
 """Rows of a held-input product computed at once: the plans of a chunk stay in the cache
 between the product and the gather that reads them (one large product is several times slower
 per row once its output leaves the cache)."""
