@@ -206,6 +206,8 @@ class FleetCore:
             weights(cfg.costs.S),
         )
         self._uncoupled = uncoupled(links, self._S)
+        self._no_errors = np.zeros(rows)  # E^i when they vanish (read-only, shared)
+        self._no_errors.setflags(write=False)
         self._held_input = (  # the plans broadcast in action_mode="u"
             HeldInputPlans(self.model, self._stepper, self.horizon_steps)
             if action_mode == "u"
@@ -305,6 +307,13 @@ class FleetCore:
     def _vehicle_error(self, x: np.ndarray) -> np.ndarray:
         """E^i = Σ_{j ∈ leaders(i)} ‖x^i − x^j − r^{ij}‖²_S per vehicle (eq. 4.9)."""
         return vehicle_errors(self.links, x, self._S, self._uncoupled)
+
+    def _errors_vanish(self, x: np.ndarray) -> bool:
+        """Whether every E^i(x) is an exact +0: S = 0, moderate states (:func:`vehicle_errors`)."""
+        if not self._uncoupled:
+            return False
+        flat = x.reshape(-1)
+        return bool(flat.dot(flat) < SMALL_STATES)
 
     def _formation_error(self, x: np.ndarray) -> float:
         """Σ_i E^i(t), eq. 4.9."""

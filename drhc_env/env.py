@@ -215,12 +215,13 @@ class FleetParallelEnv(FleetCore, ParallelEnv[str, dict[str, np.ndarray], Any]):
             self.diagnosis.deliver(k, pos)
 
         with np.errstate(over="ignore", invalid="ignore"):  # divergence is detected below
-            e_vehicle = self._vehicle_error(x)
+            free = self._errors_vanish(x)  # S = 0: every E^i is +0, summed or not
+            e_vehicle = self._no_errors if free else self._vehicle_error(x)
             target = self._targets.at(k)
             track = _quadratic(x - target, self._Q)
             effort = _quadratic(u, self._R)
             stage = (track + effort + e_vehicle) * self.dt
-        fe = float(_total(e_vehicle, None))
+        fe = 0.0 if free else float(_total(e_vehicle, None))
         # A non-finite state propagates into the stage costs (inf·0 and NaN·0 are NaN).
         diverged = not (fe <= self._divergence_bound and math.isfinite(_total(stage, None)))
         obs = self._observations(target)
