@@ -447,9 +447,8 @@ class Network:
     def _held_rows(self, slots: np.ndarray) -> np.ndarray:
         """The payload rows (*slots.shape, *payload shape) held on links ``slots`` (a copy).
 
-        With fixed delays they are read where they wait in the ring: one gather, no copy of
-        every link's payload at delivery. ``take`` (a copy per row) rather than fancy indexing:
-        the same rows, several times faster for the large gathers of a union of fleets.
+        With fixed delays, read where they wait in the ring. ``take``: the rows of fancy
+        indexing, several times faster for the large gathers of a union of fleets.
         """
         if not self._in_ring:
             out: np.ndarray = self._held_ext.take(slots, axis=0)
@@ -464,9 +463,8 @@ class Network:
     def held_leader_plans(self) -> np.ndarray:
         """Every vehicle's held leader plans (N_v, L, N + 1, n): ``held_plans(leader_link)``.
 
-        With fixed equal delays in the steady state every link holds a plan of the same ring
-        row; a union of fleets with held-input payloads then rebuilds them fleet by fleet
-        (:meth:`HeldInputPayload.fleet_plans`), never moving whole plans through memory twice.
+        Fixed equal delays, steady state: every link holds a plan of one ring row; held-input
+        payloads are then rebuilt fleet by fleet (:meth:`HeldInputPayload.fleet_plans`).
         """
         if not self._in_ring:
             return self.held_plans(self.links.leader_link)
@@ -488,8 +486,7 @@ class Network:
     def held_plan_samples(self, slots: np.ndarray, index: np.ndarray) -> np.ndarray:
         """Sample ``index`` (same shape as ``slots``) of the held plan of each link ``slots``.
 
-        Returns (*slots.shape, n): x^{j,j}(t_{s + index}) of each leader's newest plan, without
-        gathering whole plans.
+        Returns (*slots.shape, n): x^{j,j}(t_{s + index}) of each newest plan, no whole plans.
         """
         if not isinstance(self.payload, HeldInputPayload):
             samples, n = self.plan_shape
