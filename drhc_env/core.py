@@ -26,6 +26,7 @@ from drhc_env.models import VehicleModel
 from drhc_env.network import FaultSchedule, LinkTable, Network, build_effects
 from drhc_env.network.faults import FleetFaultSchedule
 from drhc_env.network.fleets import FleetClock
+from drhc_env.network.payload import HeldInputPayload
 from drhc_env.scenarios import ScenarioConfig, apply_overrides, load_scenario, parse_scenario
 from drhc_env.spaces import action_space, observation_space
 from drhc_env.spec import AgentSpec, cost_weights
@@ -47,9 +48,43 @@ def weights(m: np.ndarray) -> np.ndarray:
 
 
 def quadratic(d: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """‖d‖²_W along the last axis; ``w`` is a diagonal (1-D) or a full matrix."""
-    out: np.ndarray = (d * d) @ w if w.ndim == 1 else ((d @ w) * d).sum(axis=-1)
+    """‖d‖²_W along the last axis; ``w`` is a diagonal (1-D) or a full matrix.
+
+    The diagonal case is ``dot`` (the same BLAS product as ``@``, bit for bit — a test checks
+    it — without the generalized ufunc's overhead).
+    """
+    out: np.ndarray = (d * d).dot(w) if w.ndim == 1 else ((d @ w) * d).sum(axis=-1)
     return out
+
+
+SMALL_STATES = 1e300
+"""Below this Σ x² (|x| < 1e150) every link's ‖x^i − x^j − r^{ij}‖² is finite."""
+
+
+def uncoupled(links: LinkTable, s: np.ndarray) -> bool:
+    """Whether the formation cost vanishes (S = 0) for :func:`vehicle_errors`'s shortcut."""
+    return not s.any() and bool(np.max(np.abs(links.offset), initial=0.0) < 1e150)
+
+
+def vehicle_errors(links: LinkTable, x: np.ndarray, s: np.ndarray, zero: bool) -> np.ndarray:
+    """E^i = Σ_{j ∈ leaders(i)} ‖x^i − x^j − r^{ij}‖²_S per vehicle (eq. 4.9), (rows,).
+
+    Without formation costs (``zero``: :func:`uncoupled`) and with states of moderate size
+    every term is an exact +0 (d² · 0 for a finite d²), so the sums are returned as zeros
+    without computing them; large or non-finite states take the full computation, whose
+    inf · 0 = NaN flags divergence.
+
+    Args:
+        links: The link table of the rows.
+        x: The states (rows, n).
+        s: S as its diagonal (1-D) or a matrix (:func:`weights`).
+        zero: ``uncoupled(links, s)``.
+    """
+    if zero:
+        flat = x.reshape(-1)
+        if flat.dot(flat) < SMALL_STATES:  # False for NaN and inf
+            return np.zeros(len(x))
+    return links.per_receiver(quadratic(links.differences(x) - links.offset, s))
 
 
 def scenario_config(scenario: ScenarioConfig | str, overrides: dict[str, Any]) -> ScenarioConfig:
@@ -123,6 +158,13 @@ class FleetCore:
         schedule = FaultSchedule(nv, cfg.faults)
         faults = FleetFaultSchedule(schedule, b) if union else schedule
         effects = build_effects(cfg.network.effects)
+        # A union in action_mode="u" sends (x, u) and rebuilds held-input plans where they are
+        # read (drhc_env.network.payload); one fleet sends the plans its episode log records.
+        payload = (
+            HeldInputPayload(self._stepper, n, self.model.m, self.horizon_steps)
+            if union and action_mode == "u" and self.model.is_lti
+            else None
+        )
         # Ch. 3 diagnosis: Healthy/Acknowledgment signals and a diagnoser (None when off).
         self.diagnosis = (
             DiagnosisLayer(cfg.diagnosis, graph, one, channel, faults, effects, caching, self.clock)
@@ -137,6 +179,7 @@ class FleetCore:
             effects,
             signal_rate=None if self.diagnosis is None else self.diagnosis.signal_rate,
             clock=self.clock,
+            payload=payload,
         )
         rows = b * nv
         self._pos = list(self.model.position_index)
@@ -162,6 +205,9 @@ class FleetCore:
             weights(cfg.costs.R),
             weights(cfg.costs.S),
         )
+        self._uncoupled = uncoupled(links, self._S)
+        self._no_errors = np.zeros(rows)  # E^i when they vanish (read-only, shared)
+        self._no_errors.setflags(write=False)
         self._held_input = (  # the plans broadcast in action_mode="u"
             HeldInputPlans(self.model, self._stepper, self.horizon_steps)
             if action_mode == "u"
@@ -260,8 +306,14 @@ class FleetCore:
     # -- array stages ---------------------------------------------------------------------------
     def _vehicle_error(self, x: np.ndarray) -> np.ndarray:
         """E^i = Σ_{j ∈ leaders(i)} ‖x^i − x^j − r^{ij}‖²_S per vehicle (eq. 4.9)."""
-        links = self.links
-        return links.per_receiver(quadratic(links.differences(x) - links.offset, self._S))
+        return vehicle_errors(self.links, x, self._S, self._uncoupled)
+
+    def _errors_vanish(self, x: np.ndarray) -> bool:
+        """Whether every E^i(x) is an exact +0: S = 0, moderate states (:func:`vehicle_errors`)."""
+        if not self._uncoupled:
+            return False
+        flat = x.reshape(-1)
+        return bool(flat.dot(flat) < SMALL_STATES)
 
     def _formation_error(self, x: np.ndarray) -> float:
         """Σ_i E^i(t), eq. 4.9."""
@@ -281,7 +333,7 @@ class FleetCore:
         single = self.clock is None
         earliest = local if single else int(local.min())  # type: ignore[union-attr]
         has = links.leader_mask
-        held = net.held_plans(links.leader_link) if plans else None
+        held = net.held_leader_plans() if plans else None
         settle = net.settle_step
         if self._settled is not None and settle is not None and earliest > settle:
             # Fixed delays after the first plans and acks arrived: the bookkeeping is constant.
@@ -313,7 +365,7 @@ class FleetCore:
         tnow = target.copy()
         x = self.X.copy()
         offsets = self._obs_offsets.copy()
-        leader_targets = target[self._obs_leader] * self._has_column
+        leader_targets = target.take(self._obs_leader, axis=0) * self._has_column
         if single:
             t = self._ones_col * (k * self.dt)
         else:

@@ -47,6 +47,7 @@ from drhc_env.network.faults import FaultTimeline
 from drhc_env.network.fleets import FleetClock, fleet_counts
 from drhc_env.network.lane import NONE, MessageLane
 from drhc_env.network.links import LinkTable
+from drhc_env.network.payload import HeldInputPayload, PlanPayload
 
 ACK_BACKUP_DELAY = 2
 """Steps an acknowledgment takes on a backup channel without a fixed delay (one more than on a
@@ -98,6 +99,9 @@ class Network:
             fleets' episode starts. Counters are then (B,) arrays, one per fleet, fleets reset
             on their own (:meth:`reset_fleets`), and a fleet's messages never reach it across
             its reset.
+        payload: What travels for a plan (:mod:`drhc_env.network.payload`; default: the plan
+            itself). :meth:`plan_buffer` and :meth:`send` take payload rows; the ``held_*``
+            readers return plans.
     """
 
     def __init__(
@@ -111,8 +115,11 @@ class Network:
         force_general: bool = False,
         signal_rate: np.ndarray | None = None,
         clock: FleetClock | None = None,
+        payload: PlanPayload | None = None,
     ) -> None:
         self.links = links
+        self.payload = PlanPayload(plan_shape) if payload is None else payload
+        self._stored = self.payload.shape  # one payload row
         self.clock = clock
         self.n_fleets = 1 if clock is None else clock.n_fleets
         self._lane_fleets = None if clock is None else clock.n_fleets  # (B,) counters
@@ -150,6 +157,11 @@ class Network:
         self.needs_positions = self.channel.needs_positions or self.ack_channel.needs_positions
         """Whether :meth:`send` and :meth:`deliver` need the vehicles' positions."""
         self._reverse = LinkSet.reverse_of(links)
+        per = self.n_vehicles // self.n_fleets  # fleet 0's leader slots: every fleet's, shifted
+        first = links.leader_link[:per]
+        senders = np.where(first < self.n_links, links.sender_padded[first], per)
+        self._leader_senders = senders.ravel().astype(np.intp)
+        self._leader_rows: dict[int, np.ndarray] = {}  # see held_leader_plans
         self._all_links = np.ones(self.n_links, dtype=bool)
         self._ring: np.ndarray = np.zeros((0,))  # sized by reset
         self.reset(np.random.default_rng(0))
@@ -165,7 +177,7 @@ class Network:
         self.acks = MessageLane(self.n_links, self.capacity, self._lane_fleets)
         size = self.plans.size
         # One more row than the ring uses: never written, it reads as "no plan" (padding link).
-        ring_shape = (self._ring_rows + 1, self.n_vehicles, *self.plan_shape)
+        ring_shape = (self._ring_rows + 1, self.n_vehicles, *self._stored)
         if self._ring.shape != ring_shape:
             # Rows are read only where _ring_step says they were written this episode, so the
             # ring is allocated once and reused across episodes.
@@ -173,13 +185,14 @@ class Network:
             self._ring_views()
         self._ack_value = filled((size, self.n_links), NONE, np.int64)
         # Index n_links of the *_ext arrays is a padding slot that never holds anything.
-        self._held_ext = np.zeros((self.n_links + 1, *self.plan_shape))
+        self._held_ext = np.zeros((self.n_links + 1, *self._stored))
         # With fixed delays every held plan is still in the ring: then _in_ring is set and
         # _ring_index holds per link (and the padding link) the flat ring row it is in;
         # otherwise _held_ext holds them (see held_plan).
         self._in_ring = False
         self._ring_index = np.zeros(self.n_links + 1, dtype=np.intp)
         self._ring_index[-1] = self._ring_rows * self.n_vehicles  # the zero row
+        self._held_index = self._ring_index[: self.n_links]
         self.acked_ext = filled(self.n_links + 1, NONE, np.int64)
         self.acked_sent = self.acked_ext[: self.n_links]
         self._held_before = filled(self.n_links, NONE, np.int64)
@@ -255,7 +268,7 @@ class Network:
         self._slot_views: list[np.ndarray] = list(self._ring[: self._ring_rows])
 
     def plan_buffer(self, step: int) -> np.ndarray | None:
-        """Where the plans sent at ``step`` will be kept, (N_v, N + 1, n), to write them in place.
+        """Where the payloads sent at ``step`` go, (N_v, *payload shape), to write them in place.
 
         Plans computed into this array and then passed to :meth:`send` are not copied again;
         ``None`` when there is nothing to send (no links). Valid until that :meth:`send`.
@@ -367,7 +380,6 @@ class Network:
         Same result as the general lane (a test checks it), in a handful of array operations.
         """
         assert self._static is not None
-        sent: np.ndarray = step - self._static
         run_start = self._run_start
         if self.clock is not None:  # a union: runs start again where a fleet reset
             run_start = max(run_start, self.clock.latest)
@@ -378,17 +390,18 @@ class Network:
         )
         self._delivered_step = step
         changed: np.ndarray
-        if steady:  # every link gets the plan sent d_l steps ago (the usual case)
+        if steady:  # every link gets the plan sent d steps ago (the usual case)
             changed = self._all_links
-            held = self._ring_index[: self.n_links]  # the plans stay in the ring (no copy)
-            np.remainder(sent, self._ring_rows, out=held)
-            held *= self.n_vehicles
-            held += self.sender
+            d = self._static_min  # fixed delays are the same on every link
+            row = (step - d) % self._ring_rows
+            # the plans stay in the ring (no copy): _ring_index[:n_links] points at them
+            np.add(self.sender, row * self.n_vehicles, out=self._held_index)
             self._in_ring = True
-            self.plans.held_sent[:] = sent
+            self.plans.held_sent.fill(step - d)
             self.plans.counts["delivered"] += self.links_per_fleet
         else:  # warm-up, repeated or draining deliveries: only plans actually sent and newer
             self._settle_held()
+            sent: np.ndarray = step - self._static
             really_sent = self._ring_step[sent % self._ring_rows] == sent
             # (in a union: sent in the receiving fleet's current episode)
             start = 0 if self.clock is None else np.repeat(self.clock.start, self.links_per_fleet)
@@ -409,54 +422,84 @@ class Network:
 
         Every acknowledgment then takes exactly one step over the reverse link.
         """
-        self.acked_sent[:] = self._held_before
-        self._held_before[:] = self.plans.held_sent
+        np.copyto(self.acked_sent, self._held_before)
+        np.copyto(self._held_before, self.plans.held_sent)
 
     def _settle_held(self) -> None:
         """Copy plans held in the ring into :attr:`held_plan` (before the ring moves on)."""
         if self._in_ring:
             rows = self._ring_flat[self._ring_index[: self.n_links]]
-            self._held_ext[: self.n_links] = rows.reshape(self.n_links, *self.plan_shape)
+            self._held_ext[: self.n_links] = rows.reshape(self.n_links, *self._stored)
             self._in_ring = False
 
     @property
     def held_plan_ext(self) -> np.ndarray:
         """(n_links + 1, N + 1, n) the plan each link holds; row n_links (padding) is zero."""
         self._settle_held()
-        return self._held_ext
+        return self.payload.expand(self._held_ext)
 
     @property
     def held_plan(self) -> np.ndarray:
         """(n_links, N + 1, n) the newest plan each link's receiver holds (zero: none yet)."""
         self._settle_held()
-        return self._held_ext[: self.n_links]
+        return self.payload.expand(self._held_ext[: self.n_links])
 
-    def held_plans(self, slots: np.ndarray) -> np.ndarray:
-        """The held plans of the links ``slots`` (any shape; n_links = padding: zeros), a copy.
+    def _held_rows(self, slots: np.ndarray) -> np.ndarray:
+        """The payload rows (*slots.shape, *payload shape) held on links ``slots`` (a copy).
 
-        With fixed delays they are read where they wait in the ring: one gather, no copy of
-        every link's plan at delivery.
+        With fixed delays, read where they wait in the ring. ``take``: the rows of fancy
+        indexing, several times faster for the large gathers of a union of fleets.
         """
         if not self._in_ring:
-            out: np.ndarray = self._held_ext[slots]
+            out: np.ndarray = self._held_ext.take(slots, axis=0)
             return out
-        flat: np.ndarray = self._ring_flat[self._ring_index[slots]]
-        return flat.reshape(*slots.shape, *self.plan_shape)
+        flat: np.ndarray = self._ring_flat.take(self._ring_index.take(slots), axis=0)
+        return flat.reshape(*slots.shape, *self._stored)
+
+    def held_plans(self, slots: np.ndarray) -> np.ndarray:
+        """The held plans of the links ``slots`` (any shape; n_links = padding: zeros), a copy."""
+        return self.payload.expand(self._held_rows(slots))
+
+    def held_leader_plans(self) -> np.ndarray:
+        """Every vehicle's held leader plans (N_v, L, N + 1, n): ``held_plans(leader_link)``.
+
+        Fixed equal delays, steady state: every link holds a plan of one ring row; held-input
+        payloads are then rebuilt fleet by fleet (:meth:`HeldInputPayload.fleet_plans`).
+        """
+        if not self._in_ring:
+            return self.held_plans(self.links.leader_link)
+        payload = self.payload
+        row = (self._delivered_step - self._static_min) % self._ring_rows  # delays are equal
+        if isinstance(payload, HeldInputPayload):
+            b = self.n_fleets
+            source = self._ring[row].reshape(b, self.n_vehicles // b, *self._stored)
+            plans = payload.fleet_plans(source, self._leader_senders)
+            return plans.reshape(self.n_vehicles, -1, *self.plan_shape)
+        rows = self._leader_rows.get(row)
+        if rows is None:  # the ring rows of every leader slot when plans were sent at ``row``
+            rows = self._ring_index.take(self.links.leader_link)
+            if rows.size * self._ring_rows <= 2**22:  # small enough to keep (one per row)
+                self._leader_rows[row] = rows
+        held: np.ndarray = self._ring_flat.take(rows, axis=0)
+        return held.reshape(*rows.shape, *self.plan_shape)
 
     def held_plan_samples(self, slots: np.ndarray, index: np.ndarray) -> np.ndarray:
         """Sample ``index`` (same shape as ``slots``) of the held plan of each link ``slots``.
 
-        Returns (*slots.shape, n): x^{j,j}(t_{s + index}) of each leader's newest plan, without
-        gathering whole plans.
+        Returns (*slots.shape, n): x^{j,j}(t_{s + index}) of each newest plan, no whole plans.
         """
-        samples, n = self.plan_shape
-        source: np.ndarray
-        if self._in_ring:
-            source, rows = self._ring_flat, self._ring_index[slots]
-        else:
-            source, rows = self._held_ext, slots
-        out: np.ndarray = source.reshape(-1, n)[rows * samples + index]  # one row gather
-        return out
+        if not isinstance(self.payload, HeldInputPayload):
+            samples, n = self.plan_shape
+            source: np.ndarray
+            if self._in_ring:
+                source, rows = self._ring_flat, self._ring_index.take(slots)
+            else:
+                source, rows = self._held_ext, slots
+            out: np.ndarray = source.reshape(-1, n).take(rows * samples + index, axis=0)
+            return out
+        held = self._held_rows(slots).reshape(-1, *self._stored)
+        picked = self.payload.samples(held, index.reshape(-1), slots.reshape(-1) >= self.n_links)
+        return picked.reshape(*slots.shape, -1)
 
     def __setstate__(self, state: dict[str, object]) -> None:
         self.__dict__.update(state)
@@ -464,6 +507,7 @@ class Network:
         self._ring_views()
         self.acked_sent = self.acked_ext[: self.n_links]
         self.delay = self.delay_ext[: self.n_links]
+        self._held_index = self._ring_index[: self.n_links]
 
     # -- inspection ---------------------------------------------------------------------------
     def plan_age(self, step: int) -> np.ndarray:
