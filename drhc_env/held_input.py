@@ -11,6 +11,23 @@ from typing import Any
 import numpy as np
 
 
+def held_input_matrix(stepper: Any, n: int, m: int, horizon_steps: int) -> np.ndarray:
+    """G = [Φ_h′; Γ_h′] over h = 0 … N, (n + m, (N + 1) n): [x u] @ G is every x_h at once.
+
+    Φ_h = A_d^h and Γ_h = Σ_{j<h} A_d^j B_d of the LTI one-step map ``stepper`` (its ``ad``,
+    ``bd``): the plan of a vehicle holding u from x (eq. 2.3 discretized).
+    """
+    samples = horizon_steps + 1
+    phi = np.empty((samples, n, n))
+    gam = np.empty((samples, n, m))
+    phi[0], gam[0] = np.eye(n), np.zeros((n, m))
+    for s in range(1, samples):
+        phi[s] = stepper.ad @ phi[s - 1]
+        gam[s] = stepper.ad @ gam[s - 1] + stepper.bd
+    rows = np.concatenate([phi, gam], axis=2)  # (N + 1, n, n + m)
+    return np.ascontiguousarray(rows.transpose(2, 0, 1).reshape(n + m, -1))
+
+
 class HeldInputPlans:
     """x_h of every vehicle holding u for h = 0 … N steps from its state (N_v, N + 1, n).
 
@@ -28,16 +45,7 @@ class HeldInputPlans:
         self._samples = horizon_steps + 1
         self._lti: np.ndarray | None = None
         if model.is_lti:
-            n, m = model.n, model.m
-            phi = np.empty((self._samples, n, n))
-            gam = np.empty((self._samples, n, m))
-            phi[0], gam[0] = np.eye(n), np.zeros((n, m))
-            for s in range(1, self._samples):
-                phi[s] = stepper.ad @ phi[s - 1]
-                gam[s] = stepper.ad @ gam[s - 1] + stepper.bd
-            # [x u] @ G = every x_h at once: G = [Φ_h^T; Γ_h^T] over h, (n + m, (N + 1) n)
-            rows = np.concatenate([phi, gam], axis=2)  # (N + 1, n, n + m)
-            self._lti = np.ascontiguousarray(rows.transpose(2, 0, 1).reshape(n + m, -1))
+            self._lti = held_input_matrix(stepper, model.n, model.m, horizon_steps)
 
     def __call__(self, x: np.ndarray, u: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The plans (N_v, N + 1, n) from states ``x`` (N_v, n) under inputs ``u`` (N_v, m).

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from drhc_env.held_input import held_input_matrix
+
 CHUNK_ROWS = 1024
 """Rows of a held-input product computed at once: the plans of a chunk stay in the cache
 between the product and the gather that reads them (one large product is several times slower
@@ -68,15 +70,7 @@ class HeldInputPayload(PlanPayload):
         self.shape = (n + m,)
         self.n, self.m = n, m
         samples = horizon_steps + 1
-        # The matrix of HeldInputPlans, built by the same operations (a test compares them).
-        phi = np.empty((samples, n, n))
-        gam = np.empty((samples, n, m))
-        phi[0], gam[0] = np.eye(n), np.zeros((n, m))
-        for s in range(1, samples):
-            phi[s] = stepper.ad @ phi[s - 1]
-            gam[s] = stepper.ad @ gam[s - 1] + stepper.bd
-        rows = np.concatenate([phi, gam], axis=2)  # (N + 1, n, n + m)
-        self.matrix = np.ascontiguousarray(rows.transpose(2, 0, 1).reshape(n + m, -1))
+        self.matrix = held_input_matrix(stepper, n, m, horizon_steps)  # HeldInputPlans's
         """G ((n + m), (N + 1) n): [x u] @ G is every x_h of the held-input plan at once."""
         self._sample_matrix = [
             np.ascontiguousarray(self.matrix[:, h * n : (h + 1) * n]) for h in range(samples)

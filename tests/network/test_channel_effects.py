@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.stats import binom
 
 import drhc_env
 from drhc_env.network import (
@@ -126,8 +127,10 @@ def test_range_loss_rate_follows_the_distance(r0: float, k: float, seed: int) ->
         assert ctx.lost is not None
         lost += ctx.lost
     p = -np.expm1(-((distances / r0) ** k))
-    se = np.sqrt(p * (1 - p) / steps)
-    assert np.all(np.abs(lost / steps - p) <= 5 * se + 1e-9), (lost / steps, p)
+    # the counts are Binomial(steps, p): an exact interval, since 5 normal σ fail at p ~ 1e-4
+    # (one loss in 2000 is then 7 σ off; at k = 6, d = 0.2 r0 it happens in 12 % of the seeds)
+    low, high = binom.interval(1 - 1e-7, steps, p)
+    assert np.all((low <= lost) & (lost <= high)), (lost, low, high)
 
 
 def test_range_loss_in_an_env_drops_more_the_farther_apart() -> None:
