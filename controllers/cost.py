@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -279,6 +279,8 @@ class ThetaBuilder:
         self.theta = np.zeros(self._layout.size)
         self._leaders = -1  # leader slots the index was built for
         self._index = np.zeros(0, dtype=np.intp)
+        self._data = np.zeros(1)
+        self._pieces: tuple[np.ndarray, ...] = ()
 
     def _build_index(self, leaders: int) -> None:
         """Where each entry of θ comes from in [x0, x^c, plans, offsets, targets, 0]."""
@@ -307,6 +309,23 @@ class ThetaBuilder:
             dst = lay.y0 + row * n
             index[dst : dst + n] = plan + nh * n + per  # y0: the plan's last sample
         self._index, self._leaders = index, leaders
+        # the data vector, its last entry the 0 of the tails' samples, and one view per piece
+        # (written in place by fill: no concatenation)
+        self._data = data = np.zeros(zero + 1)
+        xc_shape = (self._samples, n) if self._samples > 1 else (n,)
+        self._pieces = (
+            data[:n],
+            data[n:plans].reshape(xc_shape),
+            data[plans:offsets].reshape(leaders, nh + 1, n),
+            data[offsets:targets].reshape(leaders, n),
+            data[targets:zero].reshape(leaders, n),
+        )
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_leaders"] = -1  # the pieces are views of the data: made again after unpickling
+        state["_data"], state["_pieces"] = np.zeros(1), ()
+        return state
 
     def fill(
         self,
@@ -329,15 +348,15 @@ class ThetaBuilder:
         """
         if len(plans) != self._leaders:
             self._build_index(len(plans))
-        data = np.concatenate(
-            (x0, xc.ravel(), plans.ravel(), offsets.ravel(), leader_xc.ravel(), _ZERO)
-        )
-        data.take(self._index, out=self.theta, mode="wrap")  # valid by construction
+        p_x0, p_xc, p_plans, p_offsets, p_targets = self._pieces
+        p_x0[...] = x0
+        p_xc[...] = xc
+        p_plans[...] = plans
+        p_offsets[...] = offsets
+        p_targets[...] = leader_xc
+        self._data.take(self._index, out=self.theta, mode="wrap")  # valid by construction
         if self.mode == "zero_input" and self.pattern:
             lay, rows = self._layout, len(self.pattern)
             refs = self.theta[lay.ref : lay.offsets].reshape(rows, self._horizon + 1, self._n)
             zero_input_tails(refs, plans, self.pattern, free_step)
         return self.theta
-
-
-_ZERO = np.zeros(1)

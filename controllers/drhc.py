@@ -56,6 +56,9 @@ class StepChanges(NamedTuple):
 
 NO_CHANGES = StepChanges()
 
+_clip: Any = (np._core if hasattr(np, "_core") else np.core).umath.clip
+"""NumPy's clip ufunc: minimum(maximum(u, lo), hi) in one call (``np.clip`` wraps it in Python)."""
+
 _MAX_STEP_KEYS = 1024
 """Observed (mask, ages) combinations remembered per controller before the memo is cleared."""
 
@@ -138,6 +141,7 @@ class DRHCController:
         # by the observed (x^c rows, mask, ages): the pattern, its problem and θ (a memo)
         self._steps: dict[tuple[int, bytes, bytes], _Step] = {}
         self._prev: Solution | None = None
+        self._use_target_plan = st.use_target_plan
         self.solver_failures = self.solves = self.constrained_solves = 0
         self.build_seconds = 0.0
         self.last_changes = NO_CHANGES
@@ -145,7 +149,9 @@ class DRHCController:
     def act(self, obs: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """Solve P_D^i(t_k) for this observation; return u and the plan to broadcast."""
         ages = self.delay_free_ages(obs)
-        return self.plan(obs, NO_CHANGES if ages is None else StepChanges(ages=ages))
+        changes = NO_CHANGES if ages is None else StepChanges(ages=ages)
+        prep = self._prepare(obs, changes)  # what plan() does, one call less
+        return self._finish(prep, self._solve(prep.problem, prep.theta, prep.x0, changes))
 
     def act_batch(
         self,
@@ -202,11 +208,14 @@ class DRHCController:
         self.last_changes = changes
         x0 = np.asarray(obs["state"], dtype=float)
         # x^c over the horizon: (N + 1, n) when the trajectory is known, else (n,) held.
-        plan_known = self.settings.use_target_plan and "target_plan" in obs
+        plan_known = self._use_target_plan and "target_plan" in obs
         xc = np.asarray(obs["target_plan"] if plan_known else obs["target"], dtype=float)
         mask = obs["leader_mask"] if changes.mask is None else changes.mask
         ages = obs["leader_ages"] if changes.ages is None else changes.ages
-        step = self._step_for(mask, ages, spec.horizon_steps + 1 if xc.ndim == 2 else 1)
+        samples = spec.horizon_steps + 1 if xc.ndim == 2 else 1
+        step = self._steps.get((samples, mask.tobytes(), ages.tobytes()))
+        if step is None:
+            step = self._step_for(mask, ages, samples)
         offsets = obs["leader_offsets"] if changes.offsets is None else changes.offsets
         theta = step.theta.fill(
             x0, xc, obs["leader_plans"], offsets, obs["leader_targets"], self._free_step
@@ -226,8 +235,7 @@ class DRHCController:
             sol = self.candidate(prep.x0, prep.xc)
         self._prev = sol
         model = spec.model
-        u = np.maximum(sol.u[0], model.u_min)
-        return {"u": np.minimum(u, model.u_max, out=u), "plan": sol.x}
+        return {"u": _clip(sol.u[0], model.u_min, model.u_max), "plan": sol.x}
 
     def _batchable(self) -> bool:
         """Whether this controller's steps are :meth:`act`'s (no variant of act/plan/_solve)."""

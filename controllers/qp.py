@@ -137,9 +137,7 @@ class CondensedQP:
         self._fast_maps(cv)
         # DAQP's workspaces (set up on the first constrained solve, shared by every clone)
         self.constrained = CondensedSolves(self._h, self.speed, self.terminal)
-        self._bounds_buffer = (self._fast_lo.copy(), self._fast_hi.copy())  # own box (5.31f)
-        self._narrowed = 0  # entries of the buffers an own box last wrote
-        self._scratch = (np.empty(len(self._fast_lo)), np.empty(len(self._fast_lo)))  # screen
+        self._own_buffers()
 
     def _fast_maps(self, cv: np.ndarray) -> None:
         """The two products of a solve, and the bounds that make z* feasible.
@@ -193,10 +191,49 @@ class CondensedQP:
         twin = object.__new__(type(self))  # not copy.copy: that drops solvers (pickle state)
         twin.__dict__.update(self.__dict__)
         twin.constrained = self.constrained.clone()
-        twin._bounds_buffer = (self._fast_lo.copy(), self._fast_hi.copy())
-        twin._narrowed = 0
-        twin._scratch = (np.empty(len(self._fast_lo)), np.empty(len(self._fast_lo)))
+        twin._own_buffers()
         return twin
+
+    def _own_buffers(self) -> None:
+        """This copy's scratch: the own-box bounds, the screen and the two products' outputs.
+
+        :meth:`solve` writes w and y into ``_w``/``_y`` and reads them through views made
+        here once (the plan, the own inputs, the own velocities); a :class:`Solution` gets
+        copies, so the buffers are free again when :meth:`solve` returns. Views do not survive
+        pickling as views, so :meth:`__setstate__` makes them again.
+        """
+        lw = len(self._fast_lo)
+        self._bounds_buffer = (self._fast_lo.copy(), self._fast_hi.copy())  # own box (5.31f)
+        self._narrowed = 0  # entries of the buffers an own box last wrote
+        self._scratch = (np.empty(lw), np.empty(lw))  # the screen's slack
+        nu, n, nh, npl = self._nu, self.n, self.nh, (self.nh + 1) * self.n
+        self._w = np.empty(lw)
+        self._y = np.empty(len(self._plan))
+        self._w_head = self._w[: nu + n]  # [U*; x0], the plan product's input
+        self._w_u = self._w[:nu].reshape(nh, self.m)
+        self._y_x = self._y[:npl].reshape(nh + 1, n)
+        self._y_v = self._y[npl:]  # the own planar velocities
+        self._speeds = np.empty(len(self._y_v))
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        for key in (
+            "_bounds_buffer",
+            "_scratch",
+            "_w",
+            "_y",
+            "_w_head",
+            "_w_u",
+            "_y_x",
+            "_y_v",
+            "_speeds",
+        ):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._own_buffers()
 
     def _affine_block(
         self, blk: CostBlock, lifted: LiftedDynamics, z_off: np.ndarray
@@ -265,48 +302,82 @@ class CondensedQP:
         ``products`` are this θ's rows of :meth:`unconstrained_batch`'s two products, when
         they are already computed.
         """
-        # [U*; x0; V*; tails' velocities] (np.dot: matmul's BLAS call, less dispatch)
-        w = np.dot(self._fast, theta) if products is None else products[0]
-        lo, hi = (self._fast_lo, self._fast_hi) if own_box is None else self._narrow(own_box)
+        # [U*; x0; V*; tails' velocities] (np.dot: matmul's BLAS call, less dispatch), then
+        # [the plan of z*; its own velocities], into this problem's buffers
         nu, npl = self._nu, (self.nh + 1) * self.n
-        # [the plan of z*; its own velocities]
-        y = np.dot(self._plan, w[: nu + self.n]) if products is None else products[1]
+        if products is None:
+            w = np.dot(self._fast, theta, out=self._w)
+            y = np.dot(self._plan, self._w_head, out=self._y)
+            own_v = self._y_v
+        else:
+            w, y = products
+            own_v = y[npl:]
+        lo, hi = (self._fast_lo, self._fast_hi) if own_box is None else self._narrow(own_box)
         # in the box, x0 finite and |v_x|, |v_y| ≤ v_max/√2: feasible (the usual case). The
         # largest entry through argmax (a third of a max reduction's cost; NaN is its answer)
         below, above = self._scratch
         slack = np.maximum(np.subtract(lo, w, out=below), np.subtract(w, hi, out=above), out=below)
         constrained = not slack[slack.argmax()] <= 1e-9
-        if not constrained and len(y) > npl:
-            speeds = np.abs(y[npl:])
+        if not constrained and len(own_v):
+            speeds = np.abs(own_v, out=self._speeds)
             constrained = not speeds[speeds.argmax()] <= self._v_max_component
-        success = True
-        if constrained:
-            z = w[self._z_of_w]
-            bounds = (lo[self._z_of_w], hi[self._z_of_w])
-            speed = self.speed
-            gaps = np.maximum(bounds[0] - z, z - bounds[1])
-            violation = gaps[gaps.argmax()]  # the max (NaN first), a third of .max()'s cost
-            velocities = np.concatenate([y[npl:], w[self.n + self.nz : self._tails_end]])
+        if not constrained:
+            if products is None:  # copies: the buffers are this problem's scratch
+                return Solution(self._w_u.copy(), self._y_x.copy(), True, False)
+            return Solution(
+                w[:nu].reshape(self.nh, self.m), y[:npl].reshape(-1, self.n), True, False
+            )
+        return self._constrained(theta, x0, own_box, w, y, lo, hi, slack)
+
+    def _constrained(
+        self,
+        theta: np.ndarray,
+        x0: np.ndarray,
+        own_box: OwnBox | None,
+        w: np.ndarray,
+        y: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        slack: np.ndarray,
+    ) -> Solution:
+        """:meth:`solve` when z* = Kθ failed the quick screen: the exact tests, then DAQP.
+
+        ``slack`` is the screen's max(lo − w, w − hi): its entries at z's rows are z*'s bound
+        violations. The disc ‖v‖ ≤ v_max is tested only when it decides something: z* within
+        the box, or (with a terminal set) which DAQP problem comes first.
+        """
+        nu, npl, n = self._nu, (self.nh + 1) * self.n, self.n
+        speed = self.speed
+        rows = self._z_of_w
+        gaps = slack[rows]
+        violation = gaps[gaps.argmax()]  # the max (NaN first), a third of .max()'s cost
+        box_first = own_box is not None
+        in_disc = True
+        if violation <= 1e-9 or self.terminal is not None:
+            velocities = np.concatenate([y[npl:], w[n + self.nz : self._tails_end]])
             in_disc = speed.within_velocities(velocities)  # z* meets ‖v‖ ≤ v_max
-            constrained = not violation <= 1e-9 or not in_disc
-            box_first = own_box is not None
-            # with a terminal set, w ends with C(x_N − x^c_N) (≤ d); when z* meets the speed
-            # bound, the box with the terminal rows (and no polygon) is tried first
-            if self.terminal is not None:
-                ends = w[self._tails_end :] - self._fast_hi[self._tails_end :]
-                constrained = constrained or not ends.max(initial=-1.0) <= 1e-9
-                box_first = box_first or in_disc
-            if constrained:  # the optimum is on a bound: DAQP
-                if not np.isfinite(theta).all():
-                    return self._failed(x0)
-                vel_theta = speed.offset(theta) if speed.bounded else None
-                ans = self.constrained.solve(self._g @ theta, bounds, theta, vel_theta, box_first)
-                if not ans.ok:
-                    return self._failed(x0)
-                y = self._plan @ np.concatenate([ans.z[:nu], x0])
-                w = ans.z
+        constrained = not violation <= 1e-9 or not in_disc
+        # with a terminal set, w ends with C(x_N − x^c_N) (≤ d); when z* meets the speed
+        # bound, the box with the terminal rows (and no polygon) is tried first
+        if self.terminal is not None:
+            ends = w[self._tails_end :] - self._fast_hi[self._tails_end :]
+            constrained = constrained or not ends.max(initial=-1.0) <= 1e-9
+            box_first = box_first or in_disc
+        if constrained:  # the optimum is on a bound: DAQP
+            if not np.isfinite(theta).all():
+                return self._failed(x0)
+            vel_theta = speed.offset(theta) if speed.bounded else None
+            bounds = (lo[rows], hi[rows])
+            ans = self.constrained.solve(self._g @ theta, bounds, theta, vel_theta, box_first)
+            if not ans.ok:
+                return self._failed(x0)
+            y = self._plan @ np.concatenate([ans.z[:nu], x0])
+            w = ans.z
         u = w[:nu].reshape(self.nh, self.m)
-        return Solution(u, y[:npl].reshape(self.nh + 1, self.n), success, constrained)
+        x = y[:npl].reshape(self.nh + 1, n)
+        if not constrained and w is self._w:  # z* after all: copies of the buffers
+            u, x = u.copy(), x.copy()
+        return Solution(u, x, True, constrained)
 
     def unconstrained_batch(
         self, thetas: np.ndarray, margin: float = 1e-10
