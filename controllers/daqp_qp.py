@@ -36,7 +36,7 @@ LOWER = 2
 """With :data:`ACTIVE`: at its lower bound."""
 UNBOUNDED = 1e30
 """DAQP's infinity (a bound at or beyond it is absent)."""
-_FLAGS = np.array([ACTIVE | LOWER, 0, ACTIVE], dtype=np.intc)  # by sign(λ) + 1
+_FLAGS = np.array([0, ACTIVE, ACTIVE | LOWER], dtype=np.intc)  # by sign(λ), −1 wrapping
 
 
 class QPAnswer(NamedTuple):
@@ -148,7 +148,7 @@ class DaqpQP:
             return QPAnswer(np.full(nz, np.nan), False, None, np.zeros(nz + self.rows))
         lam = info["lam"]
         # the answer's active set as DAQP flags: upper → ACTIVE, lower → ACTIVE | LOWER
-        active = _FLAGS[np.sign(lam).astype(np.intp) + 1]
+        active = _FLAGS.take(np.sign(lam).astype(np.intp), mode="wrap")
         return QPAnswer(z, True, active, lam)
 
     def __getstate__(self) -> dict[str, Any]:

@@ -45,6 +45,11 @@ def satisfies_bounds(qp: Any, z: np.ndarray, theta: np.ndarray, tol: float = 1e-
     return not speed.bounded or speed.within(z, speed.offset(theta))
 
 
+_SCRATCH = ("_bounds_buffer", "_narrow_views", "_scratch", "_w", "_y", "_w_head", "_w_u", "_y_x",
+            "_y_v", "_speeds")  # fmt: skip
+"""A :class:`CondensedQP`'s per-copy buffers and views (made by ``_own_buffers``, not pickled)."""
+
+
 class CondensedQP:
     """The QP of one vehicle for one coupling pattern (built once, solved every step).
 
@@ -205,6 +210,7 @@ class CondensedQP:
         lw = len(self._fast_lo)
         self._bounds_buffer = (self._fast_lo.copy(), self._fast_hi.copy())  # own box (5.31f)
         self._narrowed = 0  # entries of the buffers an own box last wrote
+        self._narrow_views: dict[tuple[int, ...], tuple[np.ndarray, ...]] = {}
         self._scratch = (np.empty(lw), np.empty(lw))  # the screen's slack
         nu, n, nh, npl = self._nu, self.n, self.nh, (self.nh + 1) * self.n
         self._w = np.empty(lw)
@@ -217,17 +223,7 @@ class CondensedQP:
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for key in (
-            "_bounds_buffer",
-            "_scratch",
-            "_w",
-            "_y",
-            "_w_head",
-            "_w_u",
-            "_y_x",
-            "_y_v",
-            "_speeds",
-        ):
+        for key in _SCRATCH:
             state.pop(key, None)
         return state
 
@@ -364,7 +360,7 @@ class CondensedQP:
             constrained = constrained or not ends.max(initial=-1.0) <= 1e-9
             box_first = box_first or in_disc
         if constrained:  # the optimum is on a bound: DAQP
-            if not np.isfinite(theta).all():
+            if not math.isfinite(theta.sum()):  # any NaN or ±inf (or a sum beyond 1e308)
                 return self._failed(x0)
             vel_theta = speed.offset(theta) if speed.bounded else None
             bounds = (lo[rows], hi[rows])
@@ -427,13 +423,20 @@ class CondensedQP:
         The buffers are the bounds of w checked by :meth:`solve` (the own inputs first).
         """
         lower, upper = own_box_bounds(own_box, self.nh, self.m)
-        lower, upper = lower.reshape(-1), upper.reshape(-1)  # the first h own inputs, flat
-        k = len(lower)
+        k = lower.size  # the first h own inputs
+        views = self._narrow_views.get(lower.shape)
         lbz, ubz = self._bounds_buffer
+        if views is None:  # (h, m) views of the buffers and of U's bounds, made once per h
+            h, m = lower.shape
+            views = self._narrow_views[lower.shape] = (
+                lbz[:k].reshape(h, m), ubz[:k].reshape(h, m),
+                self.lbz[:k].reshape(h, m), self.ubz[:k].reshape(h, m),
+            )  # fmt: skip
+        lb_box, ub_box, lb_u, ub_u = views
         if k < self._narrowed:  # a shorter box than last time: the rest is back to U
             lbz[k : self._narrowed] = self.lbz[k : self._narrowed]
             ubz[k : self._narrowed] = self.ubz[k : self._narrowed]
         self._narrowed = k
-        np.maximum(self.lbz[:k], lower, out=lbz[:k])
-        np.minimum(self.ubz[:k], upper, out=ubz[:k])
+        np.maximum(lb_u, lower, out=lb_box)
+        np.minimum(ub_u, upper, out=ub_box)
         return lbz, ubz

@@ -97,12 +97,15 @@ class _TubeView:
         tubes: α^j tables (N + 1, p) per leader slot with a tube.
         now: α^j (p,) at t_k per leader agent name with a tube (for plots).
         offsets: The enlarged offsets (5.28–5.29), read-only; ``None`` without tubes.
+        ages: Eq. 4.2's leader ages (d = 1 outside V_F^i), read-only; ``None`` without a
+            fault source (:meth:`~controllers.drhc.DRHCController.delay_free_ages`).
     """
 
     involved: bool
     tubes: dict[int, np.ndarray]
     now: dict[str, np.ndarray]
     offsets: np.ndarray | None
+    ages: np.ndarray | None = None
 
 
 class TubeDRHC(DRHCController):
@@ -127,7 +130,7 @@ class TubeDRHC(DRHCController):
             self.radii.precompute(range(1, spec.delay_bound + 1), self.mu)
         self.monitor = TubeMonitor()
         self._now_tubes: dict[str, np.ndarray] = {}
-        self._view_key: tuple[bytes, ...] | None = None
+        self._view_key: tuple[object, ...] | None = None
         self._view = _TubeView(False, {}, {}, None)
         self.constrained_steps = 0
         self.enlarged_steps = 0
@@ -199,12 +202,14 @@ class TubeDRHC(DRHCController):
         if self._spec is None:
             raise RuntimeError(f"{self.name}: call reset(spec) before act()")
         view = self.tube_view(obs)
-        self._track_tubes(obs, view.tubes, view.now)
+        if view.tubes or self.monitor.pending_slots():
+            self._track_tubes(obs, view.tubes, view.now)
+        else:  # nothing to check or store (the usual case)
+            self._now_tubes = view.now
         own_box = self.manoeuvrability_box() if view.involved else None
-        self.constrained_steps += int(own_box is not None)
-        self.enlarged_steps += int(view.offsets is not None)
-        changes = StepChanges(self.delay_free_ages(obs), view.offsets, own_box=own_box)
-        return self.plan(obs, changes)
+        self.constrained_steps += own_box is not None
+        self.enlarged_steps += view.offsets is not None
+        return self.plan(obs, StepChanges(view.ages, view.offsets, own_box=own_box))
 
     def tube_view(self, obs: Mapping[str, np.ndarray]) -> _TubeView:
         """Involvement, leader tubes and enlarged offsets for this observation.
@@ -213,8 +218,10 @@ class TubeDRHC(DRHCController):
         delays, which stay the same for long stretches (a fault lasts seconds), so the last
         view is reused while those arrays are unchanged.
         """
-        flags = self.fault_view(obs)
+        source = self.fault_source(obs)  # the fault flags, read once per step
+        flags = np.asarray(obs["fault_flags"]) if source is None else source
         key = (
+            source is None,
             flags.tobytes(),
             obs["leader_mask"].tobytes(),
             obs["leader_ages"].tobytes(),
@@ -229,7 +236,11 @@ class TubeDRHC(DRHCController):
         if tubes:
             offsets = self.enlarged_offsets(obs, tubes)
             offsets.setflags(write=False)  # handed to every step that reuses this view
-        view = _TubeView(involved, tubes, self._radii_by_leader(obs, tubes), offsets)
+        ages = None
+        if source is not None:  # eq. 4.2, as delay_free_ages gives it
+            ages = np.where(source[1:] > 0.5, obs["leader_ages"], 1.0)
+            ages.setflags(write=False)
+        view = _TubeView(involved, tubes, self._radii_by_leader(obs, tubes), offsets, ages)
         self._view_key, self._view = key, view
         return view
 
