@@ -345,7 +345,7 @@ class CondensedQP:
         nu, npl, n = self._nu, (self.nh + 1) * self.n, self.n
         speed = self.speed
         rows = self._z_of_w
-        gaps = slack[rows]
+        gaps = slack[: n + self.nz]  # U, x0 (bounds ±inf: −inf unless NaN) and V: z's rows
         violation = gaps[gaps.argmax()]  # the max (NaN first), a third of .max()'s cost
         box_first = own_box is not None
         in_disc = True
@@ -364,7 +364,8 @@ class CondensedQP:
                 return self._failed(x0)
             vel_theta = speed.offset(theta) if speed.bounded else None
             bounds = (lo[rows], hi[rows])
-            ans = self.constrained.solve(self._g @ theta, bounds, theta, vel_theta, box_first)
+            f = np.dot(self._g, theta)
+            ans = self.constrained.solve(f, bounds, theta, vel_theta, box_first)
             if not ans.ok:
                 return self._failed(x0)
             y = self._plan @ np.concatenate([ans.z[:nu], x0])
