@@ -363,12 +363,17 @@ class CondensedQP:
             if not math.isfinite(theta.sum()):  # any NaN or ±inf (or a sum beyond 1e308)
                 return self._failed(x0)
             vel_theta = speed.offset(theta) if speed.bounded else None
-            bounds = (lo[rows], hi[rows])
+            # z's bounds: U's as built (w's rows of them), or the own box's narrowed ones
+            bounds = (self.lbz, self.ubz) if own_box is None else (lo[rows], hi[rows])
             f = np.dot(self._g, theta)
             ans = self.constrained.solve(f, bounds, theta, vel_theta, box_first)
             if not ans.ok:
                 return self._failed(x0)
-            y = self._plan @ np.concatenate([ans.z[:nu], x0])
+            if w is self._w:  # [U; x0] in the buffer's head (its x0 rows are θ's x0, exactly)
+                self._w_head[:nu] = ans.z[:nu]
+                y = np.dot(self._plan, self._w_head)
+            else:
+                y = np.dot(self._plan, np.concatenate([ans.z[:nu], x0]))
             w = ans.z
         u = w[:nu].reshape(self.nh, self.m)
         x = y[:npl].reshape(self.nh + 1, n)
