@@ -9,9 +9,9 @@ messages qualify the newest wins, and older entries are dropped: they can never 
 The plans are kept in a ring of ``capacity`` send steps and the messages in flight in buckets by
 arrival step (memory stays bounded); a message whose delay reaches the capacity would outlive its
 plan and is treated as never delivered, as the network treats messages past its largest delay.
-A follower's plan is read where it lies: in the ring while its slot still holds it, or in the
-follower's own slot of the same buffer, into which it is copied only when the ring is about to
-overwrite it (a follower stuck with an old plan keeps a correct reference without a copy per step).
+A plan is stored as its float64 bytes (one immutable ``bytes`` per send step, C order), so the
+plan a follower holds is a reference to those bytes: it stays correct after the ring moves on,
+without a copy, and the allocator reads the few samples it needs with :mod:`struct`.
 
 The delays are read from the observation key ``follower_delays`` (the delay of the message sent
 the step before, as the network applied it, faults and jitter included). A message the loss model
@@ -20,7 +20,11 @@ drops is not known to the sender, so the book then assumes it arrived (the thesi
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+
+_F64 = np.dtype(np.float64)
 
 
 class DelayBook:
@@ -36,25 +40,14 @@ class DelayBook:
         self.n_followers = n_followers
         self.capacity = capacity
         self._held = [-1] * n_followers  # send step of the plan each follower holds (−1: none)
-        # slot of the buffer with the plan each follower holds: a ring slot, or capacity + j
-        self._src = [capacity + j for j in range(n_followers)]
-        self._buf: np.ndarray | None = None  # (capacity + F, N + 1, n): the ring, then copies
-        self._rows: np.ndarray | None = None  # the buffer as rows, (…, n)
+        self._held_data: list[bytes | None] = [None] * n_followers  # that plan's bytes
+        self._ring: list[bytes | None] = [None] * capacity  # the plan sent at each ring slot
+        self._shape: tuple[int, ...] | None = None  # (N + 1, n), fixed by the first plan
         self._sent = [-1] * capacity  # send step held by each ring slot
         # messages in flight as (arrival, send step, follower), bucketed by arrival % capacity
         self._due: list[list[tuple[int, int, int]]] = [[] for _ in range(capacity)]
         self._late: list[tuple[int, int, int]] = []  # recorded after their arrival was read
         self._read = -1  # arrivals up to this step have been read
-
-    def __getstate__(self) -> dict[str, object]:
-        state = self.__dict__.copy()
-        state["_rows"] = None  # a view of _buf: rebuilt on unpickling, not pickled as a copy
-        return state
-
-    def __setstate__(self, state: dict[str, object]) -> None:
-        self.__dict__.update(state)
-        buf = self._buf
-        self._rows = None if buf is None else buf.reshape(-1, buf.shape[-1])
 
     @property
     def held(self) -> np.ndarray:
@@ -67,35 +60,44 @@ class DelayBook:
 
         ``None`` before the first plan is remembered.
         """
-        return None if self._buf is None else self._buf[self._src]
+        shape = self._shape
+        if shape is None:
+            return None
+        zeros = bytes(8 * math.prod(shape))
+        data = b"".join(zeros if d is None else d for d in self._held_data)
+        return np.frombuffer(data).reshape(self.n_followers, *shape).copy()
 
-    def remember_plan(self, step: int, plan: np.ndarray) -> None:
-        """Keep the plan broadcast at ``step``; its delays follow with :meth:`record`."""
-        buf = self._buf
-        if buf is None:
-            buf = self._buf = np.zeros((self.capacity + self.n_followers, *np.shape(plan)))
-            self._rows = buf.reshape(-1, buf.shape[-1])
+    def remember_plan(self, step: int, plan: np.ndarray) -> bytes:
+        """Keep the plan broadcast at ``step``; its delays follow with :meth:`record`.
+
+        Returns:
+            The plan as stored: its float64 bytes in C order (sample h, coordinate a at
+            offset 8 (h n + a)).
+
+        Raises:
+            ValueError: if the plan's shape differs from the first plan's.
+        """
+        if type(plan) is not np.ndarray or plan.dtype is not _F64:
+            plan = np.asarray(plan, dtype=float)
+        shape = plan.shape
+        if shape != self._shape:
+            if self._shape is not None:
+                raise ValueError(
+                    f"plan: expected shape {self._shape} (the first plan's), got {shape}"
+                )
+            self._shape = shape
+        data = plan.tobytes()
         slot = step % self.capacity
-        if slot in self._src:  # a follower still holds the plan this slot is about to lose
-            for j, src in enumerate(self._src):
-                if src == slot:
-                    buf[self.capacity + j] = buf[slot]
-                    self._src[j] = self.capacity + j
-        buf[slot] = plan
+        self._ring[slot] = data
         self._sent[slot] = step
+        return data
 
-    def rows(self) -> np.ndarray:
-        """The plan buffer as rows: sample h of the plan in slot b is row b (N + 1) + h."""
-        assert self._rows is not None, "no plan remembered yet"
-        return self._rows
+    def held_data(self) -> list[bytes | None]:
+        """The bytes of the plan each follower holds, as :meth:`remember_plan` returned them.
 
-    def slot_of(self, step: int) -> int:
-        """Buffer slot of the plan remembered at ``step`` (while the ring holds it)."""
-        return step % self.capacity
-
-    def held_slots(self) -> list[int]:
-        """Buffer slot of the plan each follower holds (the book's own list: do not change it)."""
-        return self._src
+        ``None``: none yet. The book's own list: do not change it.
+        """
+        return self._held_data
 
     def record(self, step: int, delays: np.ndarray | list[float]) -> None:
         """Note that the message sent at ``step`` travels ``delays[j]`` steps to follower j."""
@@ -125,7 +127,7 @@ class DelayBook:
         return np.array(self.held_list(step), dtype=np.int64)
 
     def _read_arrivals(self, step: int) -> None:
-        cap, due, held, src, sent_at = self.capacity, self._due, self._held, self._src, self._sent
+        cap, due, held, sent_at = self.capacity, self._due, self._held, self._sent
         arrived, self._late = self._late, []
         start = self._read + 1
         if step >= start:
@@ -143,7 +145,7 @@ class DelayBook:
                 held[j] = sent
                 slot = sent % cap
                 if sent_at[slot] == sent:  # (else it left the ring: the last one stays)
-                    src[j] = slot
+                    self._held_data[j] = self._ring[slot]
 
     def in_flight(self) -> int:
         """Messages recorded and not yet arrived."""

@@ -24,7 +24,8 @@ approximation of the mismatch "for interval [t_k, t_{k+1}]", i.e. a constant sta
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+import struct
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -39,6 +40,7 @@ from controllers.allocators.bound import (
 )
 from controllers.allocators.equal import equal_shares
 from controllers.allocators.problem71 import REL_TIE, Problem71, shares_for_delays
+from controllers.allocators.unrolled import Totals, build_totals
 from controllers.terminal import shared_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.network.bandwidth import bandwidth_share, delivery_steps
@@ -47,21 +49,6 @@ from drhc_env.spec import AgentSpec
 FORM_LIMIT = 1 << 18
 """Largest :func:`choice_forms` (entries) built at ``reset``; beyond it, per step, the bound of
 every follower and delay is computed and Problem 7.1 solved from that table."""
-
-
-def pair_sum_matrix(n_f: int, n: int, mean: bool) -> np.ndarray:
-    """U = 2ε̄ of every follower (eq. 7.34 before its factor ½) from its ε at t_k and t_{k+1}.
-
-    With e = (ε_j(t_k), ε_j(t_{k+1}))_j stacked (2F · n), u = S e, (F · n, 2F · n): u_j =
-    ε_j(t_k) + ε_j(t_{k+1}) (``mean``) or ε_j(t_{k+1}) − ε_j(t_k) (as printed). Each entry of u
-    has two non-zero terms of weight ±1, so S e is rounded exactly as the sum itself.
-    """
-    out = np.zeros((n_f, n, n_f, 2, n))
-    eye = np.eye(n)
-    for j in range(n_f):
-        out[j, :, j, 0] = eye if mean else -eye
-        out[j, :, j, 1] = eye
-    return out.reshape(n_f * n, 2 * n_f * n)
 
 
 def choice_forms(w: np.ndarray, table: np.ndarray) -> np.ndarray:
@@ -81,6 +68,22 @@ def choice_forms(w: np.ndarray, table: np.ndarray) -> np.ndarray:
     for j in range(f):
         out[j, :, :, j, :] = 0.25 * w[table[:, j]].transpose(1, 0, 2)  # [b, t, a] = W_ba
     return out.reshape(f * n, t * f * n)
+
+
+def first_within_tie(totals: Sequence[float]) -> int:
+    """The first choice whose bound is within the tie tolerance of the cheapest (Problem 7.1).
+
+    Returns -1 for a negative or non-finite bound (Problem 7.1 rejects those; the caller
+    solves it from the table, which raises or handles them as it does).
+    """
+    best = min(totals)
+    if not (best >= 0.0 and math.isfinite(sum(totals))):
+        return -1
+    bar = best * (1.0 + REL_TIE)
+    for i, t in enumerate(totals):
+        if t <= bar:
+            return i
+    return -1  # (unreachable: best itself qualifies)
 
 
 @dataclass(frozen=True)
@@ -125,12 +128,14 @@ class MismatchAllocator:
             allocation).
         eps_bar: ε̄ per follower at the last step, (F, n) (a property).
 
-    At these sizes NumPy's per-call cost, not arithmetic, is what a step costs, so a step is a
-    few calls: the samples t_k and t_{k+1} of today's plan and of every held plan are two
-    ``take`` and one subtraction, u = 2ε̄ of every follower one product (:func:`pair_sum_matrix`)
-    and, when Problem 7.1's feasible choices are few (:data:`FORM_LIMIT`), the bound of every
-    choice two products with a matrix built at ``reset`` (:func:`choice_forms`); the first
-    choice within the tie tolerance of the cheapest wins (the tie-break of
+    At these sizes NumPy's per-call cost, not arithmetic, is what a step costs. The book keeps
+    every plan as its bytes, so the samples t_k and t_{k+1} of today's plan and of every held
+    plan are one :mod:`struct` read each; when Problem 7.1 is small, the bounds of the choices
+    that can win are one straight-line Python function written at ``reset``
+    (:func:`~controllers.allocators.unrolled.build_totals`), else the bound of every choice is
+    two products with a matrix built at ``reset`` (:func:`choice_forms`, up to
+    :data:`FORM_LIMIT`) or Problem 7.1 is solved from the bound table. The first choice within
+    the tie tolerance of the cheapest wins (the tie-break of
     :class:`~controllers.allocators.problem71.Problem71`).
     """
 
@@ -156,13 +161,16 @@ class MismatchAllocator:
         self.equal_delays = tuple([equal_delay] * n_f)
         self.delays: tuple[int, ...] = self.equal_delays
         self._u = np.zeros(n_f * spec.model.n)  # 2ε̄ of every follower at the last step
+        self._samples: tuple[tuple[float, ...], list[tuple[float, ...]]] | None = None
         self.book = DelayBook(n_f, capacity=2 * max(hi, lo) + 16)
         self._mean = st.mismatch_estimate == "mean"
         self._dt, self._n = spec.dt, spec.model.n
         self._last = spec.horizon_steps  # a plan's last sample
-        self._today = np.array([0, min(1, spec.horizon_steps)] * n_f)  # t_k, t_{k+1} per follower
-        self._pairs = pair_sum_matrix(n_f, spec.model.n, self._mean)
+        n = spec.model.n
+        self._two, self._one, self._row = struct.Struct(f"{2 * n}d"), struct.Struct(f"{n}d"), 8 * n
         self._forms: np.ndarray | None = None
+        self._totals: Totals | None = None
+        self._kept: list[int] = []
         self.reallocations = 0
         self.calls = 0
         if n_f == 0:
@@ -202,8 +210,29 @@ class MismatchAllocator:
         common = self._problem.common_mismatch_choice(self._w)
         self._common_delays = None if common is None else common.delays
         table = self._problem.table
-        if table is not None and len(table) * (n_f * model.n) ** 2 <= FORM_LIMIT:
+        built = build_totals(self._w, self._candidates, self._problem.choices, self._mean)
+        if built is not None:
+            self._totals, self._kept = built
+        elif table is not None and len(table) * (n_f * model.n) ** 2 <= FORM_LIMIT:
             self._forms = choice_forms(self._w, table)
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        for key in ("_two", "_one", "_totals"):  # (struct and generated code: rebuilt)
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._totals = None
+        if self._spec is None:
+            return
+        n = self._n
+        self._two, self._one = struct.Struct(f"{2 * n}d"), struct.Struct(f"{n}d")
+        if self._kept:
+            built = build_totals(self._w, self._candidates, self._problem.choices, self._mean)
+            assert built is not None and built[1] == self._kept
+            self._totals = built[0]
 
     def allocate(self, obs: Mapping[str, np.ndarray], plan: np.ndarray) -> np.ndarray:
         """Alg. 7.1 step 3: the shares for the plan broadcast this step (a read-only array)."""
@@ -211,11 +240,11 @@ class MismatchAllocator:
             raise RuntimeError("mismatch: call reset(spec) before allocate()")
         self.calls += 1
         n_f = self.n_followers
-        k = round(float(obs["time"][0]) / self._dt)
+        k = round(obs["time"].item() / self._dt)
         book = self.book
         if k > 0:  # the message sent at k − 1 travels with the delays the env reports now
-            book.record(k - 1, np.asarray(obs["follower_delays"]).tolist()[:n_f])
-        book.remember_plan(k, plan)  # (copied into the book's ring)
+            book.record(k - 1, obs["follower_delays"].tolist()[:n_f])
+        today = book.remember_plan(k, plan)  # (its bytes, kept by the book)
         if n_f == 0:
             return self._equal
         held = book.held_list(k)
@@ -226,23 +255,64 @@ class MismatchAllocator:
             return self._shares(self._common_delays)  # exact: see Problem71.common_mismatch_choice
         # Sample h of a plan sent at t_s predicts t_s + hδ: the old plan's prediction for t_k is
         # its sample d_ij; past its end, its last sample stands in.
-        last, n_h, rows = self._last, self._last + 1, list[int]()
-        for s, slot in zip(held, book.held_slots(), strict=True):
-            h, base = k - s, slot * n_h
-            rows += (base + h, base + h + 1) if h < last else (base + last, base + last)
-        e = plan.take(self._today, axis=0) - book.rows().take(rows, axis=0)  # ε(t_k), ε(t_{k+1})
-        self._u = u = np.dot(self._pairs, e.ravel())  # 2ε̄ per follower (eq. 7.34), (F · n,)
-        return self._shares(self.choice(u))
+        last, two, row = self._last, self._two, self._row
+        now = two.unpack_from(today) if last else self._one.unpack_from(today) * 2
+        old = [
+            two.unpack_from(data, (k - s) * row)  # type: ignore[arg-type]
+            if k - s < last
+            else self._one.unpack_from(data, last * row) * 2  # type: ignore[arg-type]
+            for s, data in zip(held, book.held_data(), strict=True)
+        ]
+        self._samples = (now, old)
+        totals = self._totals
+        if totals is not None:
+            i = first_within_tie(totals(now, *old))
+            if i >= 0:
+                return self._shares(self._problem.choices[self._kept[i]])
+        return self._shares(self.choice(self.u))
 
-    def choice(self, u: np.ndarray) -> tuple[int, ...]:
+    @property
+    def u(self) -> np.ndarray:
+        """2ε̄ (u) of every follower at the last step that computed it (eq. 7.34), (F · n,).
+
+        ε^{i,j}(t) = x^{i,i}_{t_k}(t) − x^{i,i}_{t_{k−d_ij}}(t) at t_k and t_{k+1}; u_j is their
+        sum (``mean``) or difference (as printed), each rounded once.
+        """
+        if self._samples is not None:
+            now, old = self._samples
+            n, mean = self._n, self._mean
+            u = [
+                (now[a] - o[a]) + (now[n + a] - o[n + a])
+                if mean
+                else (now[n + a] - o[n + a]) - (now[a] - o[a])
+                for o in old
+                for a in range(n)
+            ]
+            self._u, self._samples = np.array(u), None
+        return self._u
+
+    def choice(self, u: np.ndarray | Sequence[float]) -> tuple[int, ...]:
         """Problem 7.1's delays for u = 2ε̄ of every follower, (F · n,) (eq. 7.34, Theorem 7.1).
 
-        By :func:`choice_forms` when it was built, else (and for a negative or non-finite best
+        By the unrolled bound of :func:`~controllers.allocators.unrolled.build_totals` or by
+        :func:`choice_forms` when either was built, else (and for a negative or non-finite best
         bound, which :class:`~controllers.allocators.problem71.Problem71` rejects) by
-        :meth:`table_choice`. The two agree up to the order of the sums: only two choices whose
+        :meth:`table_choice`. They agree up to the order of the sums: only two choices whose
         bounds differ by 1e-12 relative (the tie tolerance) to within rounding could swap.
         """
+        totals = self._totals
+        if totals is not None:
+            n, zero = self._n, (0.0,) * self._n
+            flat = np.asarray(u, dtype=float).ravel().tolist()
+            # u_j = (0 − (−u_j)) ± (0 − 0): the samples that give u exactly
+            neg = [tuple(-x for x in flat[j * n : (j + 1) * n]) for j in range(self.n_followers)]
+            old = [v + zero if self._mean else zero + v for v in neg]
+            i = first_within_tie(totals(zero * 2, *old))
+            if i >= 0:
+                return self._problem.choices[self._kept[i]]
+            return self.table_choice(np.asarray(u, dtype=float))
         forms = self._forms
+        u = np.asarray(u, dtype=float)
         if forms is not None:
             total = np.dot(np.dot(u, forms).reshape(-1, len(u)), u)  # the bound of every choice
             i = int(total.argmin())
@@ -270,7 +340,7 @@ class MismatchAllocator:
     @property
     def eps_bar(self) -> np.ndarray:
         """ε̄ per follower at the last step that computed it (eq. 7.34), (F, n)."""
-        return 0.5 * self._u.reshape(-1, self._n)
+        return 0.5 * self.u.reshape(-1, self._n)
 
     def _shares(self, delays: tuple[int, ...]) -> np.ndarray:
         """Alg. 7.1 step 3.d for the chosen delays (cached per choice)."""

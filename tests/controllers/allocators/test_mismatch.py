@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import drhc_env
-from controllers.allocators.mismatch import MismatchAllocator
+from controllers.allocators.mismatch import MismatchAllocator, choice_forms, first_within_tie
 from drhc_env.plugins import PluginError
 
 JITTERY = {"jitter_steps": 2, "initial__jitter": 8.0}
@@ -211,6 +211,16 @@ def _mismatches(rng: np.random.Generator, n_f: int, n: int, scale: float, kind: 
     return u.ravel()
 
 
+def _path(al: MismatchAllocator, path: str) -> None:
+    """Force one per-step path: the unrolled bound (as built for bandwidth_3) or the forms."""
+    if path == "unrolled":
+        assert al._totals is not None  # bandwidth_3's choices are few: the bound is unrolled
+    else:
+        al._totals = None
+        assert al._problem.table is not None
+        al._forms = choice_forms(al._w, al._problem.table)
+
+
 @settings(deadline=None, max_examples=60)
 @given(
     seed=st.integers(0, 2**32 - 1),
@@ -218,12 +228,13 @@ def _mismatches(rng: np.random.Generator, n_f: int, n: int, scale: float, kind: 
     kind=st.sampled_from(["random", "one_zero", "same", "opposite", "zero", "integers"]),
     estimate=st.sampled_from(["mean", "as_printed"]),
     agent=st.sampled_from(["vehicle_1", "vehicle_2"]),
+    path=st.sampled_from(["unrolled", "forms"]),
 )
-def test_forms_choose_as_problem71_does(seed, scale, kind, estimate, agent):
-    """The per-step path (choice_forms) picks what Problem71.solve picks from the bound table."""
+def test_fast_paths_choose_as_problem71(seed, scale, kind, estimate, agent, path):
+    """The per-step paths pick what Problem71.solve picks from the bound table."""
     al = MismatchAllocator(mismatch_estimate=estimate)
     al.reset(_spec(agent))
-    assert al._forms is not None  # bandwidth_3's choices are few: the forms are built
+    _path(al, path)
     rng = np.random.default_rng(seed)
     for _ in range(20):
         u = _mismatches(rng, al.n_followers, 4, scale, kind)
@@ -237,7 +248,7 @@ def test_zero_mismatch_picks_the_equal_split_on_both_paths():
     assert al.choice(u) == al.table_choice(u) == al.equal_delays
 
 
-def test_closed_loop_with_the_forms_equals_the_table_path():
+def test_closed_loop_with_the_unrolled_bound_equals_the_table_path():
     """Whole jittery episodes: the shares of every step are those of Problem71.solve's choice."""
     env = drhc_env.parallel_env("bandwidth_3", duration=30.0, **JITTERY)
     specs = {a: env.agent_spec(a) for a in env.possible_agents}
@@ -250,7 +261,7 @@ def test_closed_loop_with_the_forms_equals_the_table_path():
         for a, s in specs.items():
             fast[a].reset(s)
             table[a].reset(s)
-            table[a]._forms = None  # Problem 7.1 from the table at every step
+            table[a]._forms = table[a]._totals = None  # Problem 7.1 from the table every step
         while env.agents:
             acts = {a: ctrls[a].act(obs[a]) for a in env.agents}
             for a in env.agents:
@@ -272,6 +283,7 @@ def test_forms_break_ties_as_problem71(first, expected):
     """Within 1e-12 relative of the cheapest, the first choice in tie-break order wins."""
     al = MismatchAllocator()
     al.reset(_spec())
+    _path(al, "forms")
     assert al._forms is not None
     width = al.n_followers * 4
     n_choices = al._forms.shape[1] // width
@@ -282,3 +294,10 @@ def test_forms_break_ties_as_problem71(first, expected):
     u = np.zeros(width)
     u[0] = 1.0
     assert al.choice(u) == al._problem.choices[expected]
+    assert first_within_tie(totals.tolist()) == expected  # the unrolled path's rule
+
+
+def test_first_within_tie_rejects_what_problem71_rejects():
+    assert first_within_tie([3.0, 0.0, 0.0]) == 1  # zero bounds tie exactly: the first
+    for bad in ([1.0, -1e-300], [1.0, math.nan], [math.inf, 2.0], [math.nan, 2.0]):
+        assert first_within_tie(bad) == -1

@@ -1,0 +1,121 @@
+"""Alg. 7.1 steps 3.b–3.c for a small Problem 7.1 as one straight-line Python function.
+
+At bandwidth_3's size (two followers, n = 4, 31 feasible choices) the arithmetic of a step is a
+few dozen flops, and every NumPy call costs more than all of it. :func:`build_totals` therefore
+writes, at ``reset``, one function of plain float arithmetic that takes the samples t_k, t_{k+1}
+of today's plan and of the plan each follower holds and returns the summed bound of Theorem 7.1
+of the choices that can be optimal. Three exact reductions keep it short:
+
+- ε̄′W(σ)ε̄ is expanded over the pairs a ≤ b with a non-zero W(σ)_ab for some σ, and pairs whose
+  coefficients agree for every σ are summed first (a fleet moving in the plane has two equal
+  blocks: three distinct terms instead of sixteen); the factors ¼ (eq. 7.34's ½, squared) and 2
+  (W_ab + W_ba) are powers of two folded into the coefficients, so nothing else is rounded.
+- When W(σ) is non-decreasing in σ (W(σ + 1) − W(σ) positive semi-definite for every
+  candidate), every follower's bound grows with its delay, so a choice that another feasible
+  choice dominates (≥ in every delay) never costs less; it also comes later in the tie-break
+  order (larger total delay). Only the minimal choices are evaluated (3 of 31 on bandwidth_3),
+  and only their delays' bounds.
+- The source holds the coefficients as ``repr`` of their floats, which round-trip exactly.
+
+The result equals :meth:`Problem71.solve` on the same bounds up to the order of the sums, as the
+vectorized paths do (see :meth:`~controllers.allocators.mismatch.MismatchAllocator.choice`);
+``tests/controllers/allocators/test_mismatch.py`` compares them on random and tying mismatches.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+
+MAX_TERMS = 400
+"""Largest number of products (bound terms plus totals) unrolled; larger problems use NumPy."""
+
+Totals = Callable[..., tuple[float, ...]]
+"""``totals(p, o_1, …, o_F)``: p and o_j are the 2n floats of samples t_k, t_{k+1} (today's
+plan; the plan follower j holds); returns the bound of each evaluated choice."""
+
+
+def loewner_nondecreasing(w: np.ndarray, rel_tol: float = 1e-12) -> bool:
+    """Whether W(σ + 1) − W(σ) is positive semi-definite for every consecutive pair (7.43).
+
+    Args:
+        w: W(σ) per candidate delay, (len(σ), n, n).
+        rel_tol: Eigenvalues down to −``rel_tol`` × max |W| count as zero.
+    """
+    if len(w) < 2:
+        return True
+    diff = np.diff(np.asarray(w, dtype=float), axis=0)
+    scale = max(float(np.abs(w).max()), 1e-300)
+    sym = 0.5 * (diff + diff.transpose(0, 2, 1))
+    return bool(np.linalg.eigvalsh(sym).min() >= -rel_tol * scale)
+
+
+def minimal_choices(choices: Sequence[tuple[int, ...]]) -> list[int]:
+    """Indices of the choices no other choice dominates (≤ in every delay, < in one), in order."""
+    out = []
+    for i, c in enumerate(choices):
+        if not any(d != c and all(x <= y for x, y in zip(d, c, strict=True)) for d in choices):
+            out.append(i)
+    return out
+
+
+def bound_terms(w: np.ndarray) -> tuple[list[list[tuple[int, int]]], np.ndarray]:
+    """ε̄′W(σ)ε̄ = Σ_g coef[σ, g] Σ_{(a, b) ∈ pairs_g} u_a u_b with u = 2ε̄ (eq. 7.34).
+
+    Returns:
+        The pairs (a ≤ b) of each group and coef (len(σ), groups): ¼W_aa, or ¼(W_ab + W_ba).
+    """
+    n = w.shape[1]
+    groups: dict[tuple[float, ...], list[tuple[int, int]]] = {}
+    for a in range(n):
+        for b in range(a, n):
+            col = w[:, a, a] if a == b else w[:, a, b] + w[:, b, a]
+            if np.any(col != 0.0):
+                groups.setdefault(tuple((0.25 * col).tolist()), []).append((a, b))
+    coef = np.array(list(groups), dtype=float).T.reshape(len(w), len(groups))
+    return list(groups.values()), coef
+
+
+def build_totals(
+    w: np.ndarray,
+    candidates: range,
+    choices: Sequence[tuple[int, ...]],
+    mean: bool,
+) -> tuple[Totals, list[int]] | None:
+    """Write the bound of every choice that can be optimal as one Python function.
+
+    Args:
+        w: W(σ) per candidate delay (Theorem 7.1), (len(candidates), n, n).
+        candidates: The delays σ of ``w``'s rows.
+        choices: Problem 7.1's feasible choices in tie-break order.
+        mean: ε̄ = (ε(t_k) + ε(t_{k+1}))/2, else (ε(t_{k+1}) − ε(t_k))/2 (eq. 7.34).
+
+    Returns:
+        The function (see :data:`Totals`) and the index into ``choices`` of each total it
+        returns, or ``None`` when the problem is too large to unroll (:data:`MAX_TERMS`).
+    """
+    if not choices:
+        return None
+    n_f, n = len(choices[0]), w.shape[1]
+    keep = minimal_choices(choices) if loewner_nondecreasing(w) else list(range(len(choices)))
+    pairs, coef = bound_terms(w)
+    used = [sorted({choices[i][j] for i in keep}) for j in range(n_f)]
+    if sum(map(len, used)) * max(len(pairs), 1) + len(keep) * n_f > MAX_TERMS:
+        return None
+    lines = [f"def totals(p, {', '.join(f'o{j}' for j in range(n_f))}):"]
+    for j in range(n_f):
+        for a in range(n):  # u_a = 2ε̄_a of follower j
+            now, nxt = f"(p[{a}] - o{j}[{a}])", f"(p[{n + a}] - o{j}[{n + a}])"
+            lines.append(f"    u{a} = {now} + {nxt}" if mean else f"    u{a} = {nxt} - {now}")
+        for g, members in enumerate(pairs):
+            lines.append(f"    q{g} = " + " + ".join(f"u{a} * u{b}" for a, b in members))
+        for sigma in used[j]:
+            row = coef[sigma - candidates.start]
+            terms = [f"{float(c)!r} * q{g}" for g, c in enumerate(row) if c != 0.0]
+            lines.append(f"    c{j}_{sigma} = " + (" + ".join(terms) if terms else "0.0"))
+    sums = [" + ".join(f"c{j}_{choices[i][j]}" for j in range(n_f)) for i in keep]
+    lines.append(f"    return ({', '.join(sums)},)")
+    namespace: dict[str, Totals] = {}
+    exec(compile("\n".join(lines), "<Alg. 7.1 bound totals>", "exec"), namespace)
+    return namespace["totals"], keep
