@@ -99,6 +99,49 @@ class DelayBook:
         """
         return self._held_data
 
+    def advance(self, step: int, delays: list[float], plan: np.ndarray) -> tuple[bytes, list[int]]:
+        """:meth:`record` (step − 1, delays) if step > 0, :meth:`remember_plan`, :meth:`held_list`.
+
+        The allocator's step in one call. When the book is read one step at a time (the last
+        read was step − 1, nothing recorded late) the messages due now are those of the bucket
+        of ``step``; otherwise it makes the three calls.
+
+        Returns:
+            The plan's bytes (see :meth:`remember_plan`) and :meth:`held_list` (step).
+        """
+        if step != self._read + 1 or self._late or type(plan) is not np.ndarray:
+            if step > 0:
+                self.record(step - 1, delays)
+            data = self.remember_plan(step, plan)
+            return data, self.held_list(step)
+        cap, due = self.capacity, self._due
+        if step > 0:
+            sent = step - 1
+            for j, d in enumerate(delays):
+                d = int(d)
+                if 1 <= d < cap:  # (arrival > the last read: never late here)
+                    due[(sent + d) % cap].append((sent + d, sent, j))
+        if plan.dtype is not _F64 or plan.shape != self._shape:
+            data = self.remember_plan(step, plan)  # (first plan, conversion or a bad shape)
+        else:
+            data = plan.tobytes()
+            self._ring[step % cap] = data
+            self._sent[step % cap] = step
+        self._read = step
+        bucket = due[step % cap]
+        if bucket:
+            due[step % cap] = []
+            held, sent_at = self._held, self._sent
+            for entry in bucket:
+                arrival, sent, j = entry
+                if arrival > step:  # a later lap of the ring's buckets (a send recorded ahead)
+                    due[step % cap].append(entry)
+                elif sent > held[j]:
+                    held[j] = sent
+                    if sent_at[sent % cap] == sent:  # (else it left the ring: the last one stays)
+                        self._held_data[j] = self._ring[sent % cap]
+        return data, self._held
+
     def record(self, step: int, delays: np.ndarray | list[float]) -> None:
         """Note that the message sent at ``step`` travels ``delays[j]`` steps to follower j."""
         cap, due = self.capacity, self._due

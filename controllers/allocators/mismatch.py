@@ -40,7 +40,7 @@ from controllers.allocators.bound import (
 )
 from controllers.allocators.equal import equal_shares
 from controllers.allocators.problem71 import REL_TIE, Problem71, shares_for_delays
-from controllers.allocators.unrolled import Totals, build_totals
+from controllers.allocators.unrolled import Decide, build_totals
 from controllers.terminal import shared_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.network.bandwidth import bandwidth_share, delivery_steps
@@ -169,8 +169,9 @@ class MismatchAllocator:
         n = spec.model.n
         self._two, self._one, self._row = struct.Struct(f"{2 * n}d"), struct.Struct(f"{n}d"), 8 * n
         self._forms: np.ndarray | None = None
-        self._totals: Totals | None = None
+        self._totals: Decide | None = None
         self._kept: list[int] = []
+        self._kept_delays: list[tuple[int, ...]] = []
         self.reallocations = 0
         self.calls = 0
         if n_f == 0:
@@ -213,6 +214,7 @@ class MismatchAllocator:
         built = build_totals(self._w, self._candidates, self._problem.choices, self._mean)
         if built is not None:
             self._totals, self._kept = built
+            self._kept_delays = [self._problem.choices[i] for i in self._kept]
         elif table is not None and len(table) * (n_f * model.n) ** 2 <= FORM_LIMIT:
             self._forms = choice_forms(self._w, table)
 
@@ -242,12 +244,11 @@ class MismatchAllocator:
         n_f = self.n_followers
         k = round(obs["time"].item() / self._dt)
         book = self.book
-        if k > 0:  # the message sent at k − 1 travels with the delays the env reports now
-            book.record(k - 1, obs["follower_delays"].tolist()[:n_f])
-        today = book.remember_plan(k, plan)  # (its bytes, kept by the book)
+        # the message sent at k − 1 travels with the delays the env reports now; the book keeps
+        # today's plan (as bytes) and reads what has arrived by t_k
+        today, held = book.advance(k, obs["follower_delays"].tolist()[:n_f], plan)
         if n_f == 0:
             return self._equal
-        held = book.held_list(k)
         if -1 in held:  # a follower holds none of my plans yet
             self.delays = self.equal_delays
             return self._equal
@@ -266,9 +267,9 @@ class MismatchAllocator:
         self._samples = (now, old)
         totals = self._totals
         if totals is not None:
-            i = first_within_tie(totals(now, *old))
+            i = totals(now, *old)
             if i >= 0:
-                return self._shares(self._problem.choices[self._kept[i]])
+                return self._shares(self._kept_delays[i])
         return self._shares(self.choice(self.u))
 
     @property
@@ -307,9 +308,9 @@ class MismatchAllocator:
             # u_j = (0 − (−u_j)) ± (0 − 0): the samples that give u exactly
             neg = [tuple(-x for x in flat[j * n : (j + 1) * n]) for j in range(self.n_followers)]
             old = [v + zero if self._mean else zero + v for v in neg]
-            i = first_within_tie(totals(zero * 2, *old))
+            i = totals(zero * 2, *old)
             if i >= 0:
-                return self._problem.choices[self._kept[i]]
+                return self._kept_delays[i]
             return self.table_choice(np.asarray(u, dtype=float))
         forms = self._forms
         u = np.asarray(u, dtype=float)

@@ -3,8 +3,10 @@
 At bandwidth_3's size (two followers, n = 4, 31 feasible choices) the arithmetic of a step is a
 few dozen flops, and every NumPy call costs more than all of it. :func:`build_totals` therefore
 writes, at ``reset``, one function of plain float arithmetic that takes the samples t_k, t_{k+1}
-of today's plan and of the plan each follower holds and returns the summed bound of Theorem 7.1
-of the choices that can be optimal. Three exact reductions keep it short:
+of today's plan and of the plan each follower holds, sums the bound of Theorem 7.1 of the
+choices that can be optimal and returns the winner by Problem 7.1's tie rule
+(:func:`~controllers.allocators.mismatch.first_within_tie`). Three exact reductions keep it
+short:
 
 - ε̄′W(σ)ε̄ is expanded over the pairs a ≤ b with a non-zero W(σ)_ab for some σ, and pairs whose
   coefficients agree for every σ are summed first (a fleet moving in the plane has two equal
@@ -24,16 +26,21 @@ vectorized paths do (see :meth:`~controllers.allocators.mismatch.MismatchAllocat
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
+
+from controllers.allocators.problem71 import REL_TIE
 
 MAX_TERMS = 400
 """Largest number of products (bound terms plus totals) unrolled; larger problems use NumPy."""
 
-Totals = Callable[..., tuple[float, ...]]
-"""``totals(p, o_1, …, o_F)``: p and o_j are the 2n floats of samples t_k, t_{k+1} (today's
-plan; the plan follower j holds); returns the bound of each evaluated choice."""
+Decide = Callable[..., int]
+"""``decide(p, o_1, …, o_F)``: p and o_j are the 2n floats of samples t_k, t_{k+1} (today's
+plan; the plan follower j holds); returns which evaluated choice wins (the first within the
+tie tolerance of the cheapest), or −1 for a negative or non-finite best bound."""
 
 
 def loewner_nondecreasing(w: np.ndarray, rel_tol: float = 1e-12) -> bool:
@@ -82,8 +89,8 @@ def build_totals(
     candidates: range,
     choices: Sequence[tuple[int, ...]],
     mean: bool,
-) -> tuple[Totals, list[int]] | None:
-    """Write the bound of every choice that can be optimal as one Python function.
+) -> tuple[Decide, list[int]] | None:
+    """Write Problem 7.1 over the choices that can be optimal as one Python function.
 
     Args:
         w: W(σ) per candidate delay (Theorem 7.1), (len(candidates), n, n).
@@ -92,8 +99,8 @@ def build_totals(
         mean: ε̄ = (ε(t_k) + ε(t_{k+1}))/2, else (ε(t_{k+1}) − ε(t_k))/2 (eq. 7.34).
 
     Returns:
-        The function (see :data:`Totals`) and the index into ``choices`` of each total it
-        returns, or ``None`` when the problem is too large to unroll (:data:`MAX_TERMS`).
+        The function (see :data:`Decide`) and the index into ``choices`` of each choice it
+        evaluates, or ``None`` when the problem is too large to unroll (:data:`MAX_TERMS`).
     """
     if not choices:
         return None
@@ -103,19 +110,36 @@ def build_totals(
     used = [sorted({choices[i][j] for i in keep}) for j in range(n_f)]
     if sum(map(len, used)) * max(len(pairs), 1) + len(keep) * n_f > MAX_TERMS:
         return None
-    lines = [f"def totals(p, {', '.join(f'o{j}' for j in range(n_f))}):"]
+    args = ", ".join(f"o{j}" for j in range(n_f))
+    lines = [f"def totals(p, {args}):"]
+    now = [f"p{i}" for i in range(2 * n)]  # samples t_k (first n) and t_{k+1} of today's plan
+    lines.append(f"    {', '.join(now)}, = p")
     for j in range(n_f):
+        old = [f"a{i}" for i in range(2 * n)]
+        lines.append(f"    {', '.join(old)}, = o{j}")
         for a in range(n):  # u_a = 2ε̄_a of follower j
-            now, nxt = f"(p[{a}] - o{j}[{a}])", f"(p[{n + a}] - o{j}[{n + a}])"
-            lines.append(f"    u{a} = {now} + {nxt}" if mean else f"    u{a} = {nxt} - {now}")
+            t0, t1 = f"(p{a} - a{a})", f"(p{n + a} - a{n + a})"
+            lines.append(f"    u{a} = {t0} + {t1}" if mean else f"    u{a} = {t1} - {t0}")
         for g, members in enumerate(pairs):
             lines.append(f"    q{g} = " + " + ".join(f"u{a} * u{b}" for a, b in members))
         for sigma in used[j]:
             row = coef[sigma - candidates.start]
             terms = [f"{float(c)!r} * q{g}" for g, c in enumerate(row) if c != 0.0]
             lines.append(f"    c{j}_{sigma} = " + (" + ".join(terms) if terms else "0.0"))
-    sums = [" + ".join(f"c{j}_{choices[i][j]}" for j in range(n_f)) for i in keep]
-    lines.append(f"    return ({', '.join(sums)},)")
-    namespace: dict[str, Totals] = {}
+    for t, i in enumerate(keep):
+        lines.append(f"    t{t} = " + " + ".join(f"c{j}_{choices[i][j]}" for j in range(n_f)))
+    tot = [f"t{t}" for t in range(len(keep))]
+    # first_within_tie, unrolled: NaN and ±inf fail both tests (the caller then solves it
+    # from the table, which rejects them as Problem71 does)
+    lines.append(f"    best = min({', '.join(tot)})" if len(tot) > 1 else "    best = t0")
+    lines.append(f"    if not (best >= 0.0 and {' + '.join(tot)} < INF):")
+    lines.append("        return -1")
+    lines.append(f"    bar = best * {1.0 + REL_TIE!r}")
+    for t in range(len(keep) - 1):
+        lines.append(f"    if t{t} <= bar:")
+        lines.append(f"        return {t}")
+    lines.append(f"    return {len(keep) - 1}")
+    namespace: dict[str, Any] = {"INF": math.inf}
     exec(compile("\n".join(lines), "<Alg. 7.1 bound totals>", "exec"), namespace)
-    return namespace["totals"], keep
+    decide: Decide = namespace["totals"]
+    return decide, keep
