@@ -40,7 +40,7 @@ from controllers.allocators.bound import (
 )
 from controllers.allocators.equal import equal_shares
 from controllers.allocators.problem71 import REL_TIE, Problem71, shares_for_delays
-from controllers.allocators.unrolled import Decide, build_totals
+from controllers.allocators.unrolled import Unrolled, build_totals
 from controllers.terminal import shared_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.network.bandwidth import bandwidth_share, delivery_steps
@@ -161,7 +161,8 @@ class MismatchAllocator:
         self.equal_delays = tuple([equal_delay] * n_f)
         self.delays: tuple[int, ...] = self.equal_delays
         self._u = np.zeros(n_f * spec.model.n)  # 2ε̄ of every follower at the last step
-        self._samples: tuple[tuple[float, ...], list[tuple[float, ...]]] | None = None
+        # (today's plan, k, held send steps, held plans) of the last step that computed ε̄
+        self._samples: tuple[bytes, int, list[int], list[bytes | None]] | None = None
         self.book = DelayBook(n_f, capacity=2 * max(hi, lo) + 16)
         self._mean = st.mismatch_estimate == "mean"
         self._dt, self._n = spec.dt, spec.model.n
@@ -169,8 +170,7 @@ class MismatchAllocator:
         n = spec.model.n
         self._two, self._one, self._row = struct.Struct(f"{2 * n}d"), struct.Struct(f"{n}d"), 8 * n
         self._forms: np.ndarray | None = None
-        self._totals: Decide | None = None
-        self._kept: list[int] = []
+        self._unrolled: Unrolled | None = None
         self._kept_delays: list[tuple[int, ...]] = []
         self.reallocations = 0
         self.calls = 0
@@ -211,30 +211,33 @@ class MismatchAllocator:
         common = self._problem.common_mismatch_choice(self._w)
         self._common_delays = None if common is None else common.delays
         table = self._problem.table
-        built = build_totals(self._w, self._candidates, self._problem.choices, self._mean)
+        built = self._build_unrolled()
         if built is not None:
-            self._totals, self._kept = built
-            self._kept_delays = [self._problem.choices[i] for i in self._kept]
+            self._unrolled = built
+            self._kept_delays = [self._problem.choices[i] for i in built.kept]
         elif table is not None and len(table) * (n_f * model.n) ** 2 <= FORM_LIMIT:
             self._forms = choice_forms(self._w, table)
 
+    def _build_unrolled(self) -> Unrolled | None:
+        assert self._spec is not None
+        choices = self._problem.choices
+        return build_totals(self._w, self._candidates, choices, self._mean, self._last)
+
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
-        for key in ("_two", "_one", "_totals"):  # (struct and generated code: rebuilt)
+        for key in ("_two", "_one", "_unrolled"):  # (struct and generated code: rebuilt)
             state.pop(key, None)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._totals = None
+        self._unrolled = None
         if self._spec is None:
             return
         n = self._n
         self._two, self._one = struct.Struct(f"{2 * n}d"), struct.Struct(f"{n}d")
-        if self._kept:
-            built = build_totals(self._w, self._candidates, self._problem.choices, self._mean)
-            assert built is not None and built[1] == self._kept
-            self._totals = built[0]
+        if self._kept_delays:
+            self._unrolled = self._build_unrolled()
 
     def allocate(self, obs: Mapping[str, np.ndarray], plan: np.ndarray) -> np.ndarray:
         """Alg. 7.1 step 3: the shares for the plan broadcast this step (a read-only array)."""
@@ -256,18 +259,11 @@ class MismatchAllocator:
             return self._shares(self._common_delays)  # exact: see Problem71.common_mismatch_choice
         # Sample h of a plan sent at t_s predicts t_s + hδ: the old plan's prediction for t_k is
         # its sample d_ij; past its end, its last sample stands in.
-        last, two, row = self._last, self._two, self._row
-        now = two.unpack_from(today) if last else self._one.unpack_from(today) * 2
-        old = [
-            two.unpack_from(data, (k - s) * row)  # type: ignore[arg-type]
-            if k - s < last
-            else self._one.unpack_from(data, last * row) * 2  # type: ignore[arg-type]
-            for s, data in zip(held, book.held_data(), strict=True)
-        ]
-        self._samples = (now, old)
-        totals = self._totals
-        if totals is not None:
-            i = totals(now, *old)
+        data = book.held_data()
+        self._samples = (today, k, held[:], data[:])
+        unrolled = self._unrolled
+        if unrolled is not None:
+            i = unrolled.step(today, k, held, data)
             if i >= 0:
                 return self._shares(self._kept_delays[i])
         return self._shares(self.choice(self.u))
@@ -280,15 +276,23 @@ class MismatchAllocator:
         sum (``mean``) or difference (as printed), each rounded once.
         """
         if self._samples is not None:
-            now, old = self._samples
-            n, mean = self._n, self._mean
-            u = [
-                (now[a] - o[a]) + (now[n + a] - o[n + a])
-                if mean
-                else (now[n + a] - o[n + a]) - (now[a] - o[a])
-                for o in old
-                for a in range(n)
-            ]
+            today, k, held, data = self._samples
+            last, two, one, row = self._last, self._two, self._one, self._row
+            now = two.unpack_from(today) if last else one.unpack_from(today) * 2
+            n, mean, u = self._n, self._mean, list[float]()
+            for s, d in zip(held, data, strict=True):
+                assert d is not None
+                o = (
+                    two.unpack_from(d, (k - s) * row)
+                    if k - s < last
+                    else one.unpack_from(d, last * row) * 2
+                )
+                u += [
+                    (now[a] - o[a]) + (now[n + a] - o[n + a])
+                    if mean
+                    else (now[n + a] - o[n + a]) - (now[a] - o[a])
+                    for a in range(n)
+                ]
             self._u, self._samples = np.array(u), None
         return self._u
 
@@ -301,14 +305,14 @@ class MismatchAllocator:
         :meth:`table_choice`. They agree up to the order of the sums: only two choices whose
         bounds differ by 1e-12 relative (the tie tolerance) to within rounding could swap.
         """
-        totals = self._totals
-        if totals is not None:
+        unrolled = self._unrolled
+        if unrolled is not None:
             n, zero = self._n, (0.0,) * self._n
             flat = np.asarray(u, dtype=float).ravel().tolist()
             # u_j = (0 − (−u_j)) ± (0 − 0): the samples that give u exactly
             neg = [tuple(-x for x in flat[j * n : (j + 1) * n]) for j in range(self.n_followers)]
             old = [v + zero if self._mean else zero + v for v in neg]
-            i = totals(zero * 2, *old)
+            i = unrolled.decide(zero * 2, *old)
             if i >= 0:
                 return self._kept_delays[i]
             return self.table_choice(np.asarray(u, dtype=float))

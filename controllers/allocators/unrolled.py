@@ -27,7 +27,9 @@ vectorized paths do (see :meth:`~controllers.allocators.mismatch.MismatchAllocat
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -37,10 +39,25 @@ from controllers.allocators.problem71 import REL_TIE
 MAX_TERMS = 400
 """Largest number of products (bound terms plus totals) unrolled; larger problems use NumPy."""
 
-Decide = Callable[..., int]
-"""``decide(p, o_1, …, o_F)``: p and o_j are the 2n floats of samples t_k, t_{k+1} (today's
-plan; the plan follower j holds); returns which evaluated choice wins (the first within the
-tie tolerance of the cheapest), or −1 for a negative or non-finite best bound."""
+
+@dataclass(frozen=True)
+class Unrolled:
+    """Problem 7.1 written out for one allocator (see :func:`build_totals`).
+
+    Attributes:
+        decide: ``decide(p, o_1, …, o_F) -> int``: p and o_j are the 2n floats of samples
+            t_k, t_{k+1} (today's plan; the plan follower j holds); returns which evaluated
+            choice wins (the first within the tie tolerance of the cheapest), or −1 for a
+            negative or non-finite best bound.
+        step: ``step(today, k, held, data) -> int``: the same, reading the samples from the
+            delay book (today's plan's bytes, the step k, the send step and the bytes of the
+            plan each follower holds).
+        kept: Index into Problem 7.1's choices of each choice evaluated, in order.
+    """
+
+    decide: Callable[..., int]
+    step: Callable[..., int]
+    kept: list[int]
 
 
 def loewner_nondecreasing(w: np.ndarray, rel_tol: float = 1e-12) -> bool:
@@ -89,7 +106,8 @@ def build_totals(
     candidates: range,
     choices: Sequence[tuple[int, ...]],
     mean: bool,
-) -> tuple[Decide, list[int]] | None:
+    last: int,
+) -> Unrolled | None:
     """Write Problem 7.1 over the choices that can be optimal as one Python function.
 
     Args:
@@ -97,10 +115,11 @@ def build_totals(
         candidates: The delays σ of ``w``'s rows.
         choices: Problem 7.1's feasible choices in tie-break order.
         mean: ε̄ = (ε(t_k) + ε(t_{k+1}))/2, else (ε(t_{k+1}) − ε(t_k))/2 (eq. 7.34).
+        last: N, a plan's last sample: sample h of a plan sent at t_s predicts t_s + hδ, and
+            past the end the last sample stands in.
 
     Returns:
-        The function (see :data:`Decide`) and the index into ``choices`` of each choice it
-        evaluates, or ``None`` when the problem is too large to unroll (:data:`MAX_TERMS`).
+        The functions, or ``None`` when the problem is too large to unroll (:data:`MAX_TERMS`).
     """
     if not choices:
         return None
@@ -110,36 +129,48 @@ def build_totals(
     used = [sorted({choices[i][j] for i in keep}) for j in range(n_f)]
     if sum(map(len, used)) * max(len(pairs), 1) + len(keep) * n_f > MAX_TERMS:
         return None
-    args = ", ".join(f"o{j}" for j in range(n_f))
-    lines = [f"def totals(p, {args}):"]
-    now = [f"p{i}" for i in range(2 * n)]  # samples t_k (first n) and t_{k+1} of today's plan
-    lines.append(f"    {', '.join(now)}, = p")
+    body = []  # from p0… (today's samples) and a0… (follower j's, read by line j)
     for j in range(n_f):
-        old = [f"a{i}" for i in range(2 * n)]
-        lines.append(f"    {', '.join(old)}, = o{j}")
+        body.append(f"<samples {j}>")
         for a in range(n):  # u_a = 2ε̄_a of follower j
             t0, t1 = f"(p{a} - a{a})", f"(p{n + a} - a{n + a})"
-            lines.append(f"    u{a} = {t0} + {t1}" if mean else f"    u{a} = {t1} - {t0}")
+            body.append(f"u{a} = {t0} + {t1}" if mean else f"u{a} = {t1} - {t0}")
         for g, members in enumerate(pairs):
-            lines.append(f"    q{g} = " + " + ".join(f"u{a} * u{b}" for a, b in members))
+            body.append(f"q{g} = " + " + ".join(f"u{a} * u{b}" for a, b in members))
         for sigma in used[j]:
             row = coef[sigma - candidates.start]
             terms = [f"{float(c)!r} * q{g}" for g, c in enumerate(row) if c != 0.0]
-            lines.append(f"    c{j}_{sigma} = " + (" + ".join(terms) if terms else "0.0"))
+            body.append(f"c{j}_{sigma} = " + (" + ".join(terms) if terms else "0.0"))
     for t, i in enumerate(keep):
-        lines.append(f"    t{t} = " + " + ".join(f"c{j}_{choices[i][j]}" for j in range(n_f)))
+        body.append(f"t{t} = " + " + ".join(f"c{j}_{choices[i][j]}" for j in range(n_f)))
     tot = [f"t{t}" for t in range(len(keep))]
     # first_within_tie, unrolled: NaN and ±inf fail both tests (the caller then solves it
     # from the table, which rejects them as Problem71 does)
-    lines.append(f"    best = min({', '.join(tot)})" if len(tot) > 1 else "    best = t0")
-    lines.append(f"    if not (best >= 0.0 and {' + '.join(tot)} < INF):")
-    lines.append("        return -1")
-    lines.append(f"    bar = best * {1.0 + REL_TIE!r}")
+    body.append(f"best = min({', '.join(tot)})" if len(tot) > 1 else "best = t0")
+    body += [f"if not (best >= 0.0 and {' + '.join(tot)} < INF):", "    return -1"]
+    body.append(f"bar = best * {1.0 + REL_TIE!r}")
     for t in range(len(keep) - 1):
-        lines.append(f"    if t{t} <= bar:")
-        lines.append(f"        return {t}")
-    lines.append(f"    return {len(keep) - 1}")
-    namespace: dict[str, Any] = {"INF": math.inf}
-    exec(compile("\n".join(lines), "<Alg. 7.1 bound totals>", "exec"), namespace)
-    decide: Decide = namespace["totals"]
-    return decide, keep
+        body += [f"if t{t} <= bar:", f"    return {t}"]
+    body.append(f"return {len(keep) - 1}")
+    now, old = ", ".join(f"p{i}" for i in range(2 * n)), ", ".join(f"a{i}" for i in range(2 * n))
+    # decide(p, o_0, …): the samples as tuples
+    src = [f"def decide({', '.join(['p'] + [f'o{j}' for j in range(n_f)])}):", f"    {now}, = p"]
+    src += [f"    {old}, = o{line[9:-1]}" if line[0] == "<" else f"    {line}" for line in body]
+    # step(today, k, held, data): read from the delay book's bytes (sample h at 8nh bytes)
+    src += ["def step(today, k, held, data):"]
+    src.append(f"    {now}, = " + ("U2(today)" if last else "U1(today) * 2"))
+    for line in body:
+        if line[0] != "<":
+            src.append(f"    {line}")
+            continue
+        f = line[9:-1]  # (follower j's samples: sample h = k − its send step, or the last)
+        src.append(f"    h = k - held[{f}]")
+        read = f"U2(data[{f}], h * {8 * n}) if h < {last} else U1(data[{f}], {8 * n * last}) * 2"
+        src.append(f"    {old}, = {read}")
+    namespace: dict[str, Any] = {
+        "INF": math.inf,
+        "U1": struct.Struct(f"{n}d").unpack_from,
+        "U2": struct.Struct(f"{2 * n}d").unpack_from,
+    }
+    exec(compile("\n".join(src), "<Alg. 7.1 bound totals>", "exec"), namespace)
+    return Unrolled(namespace["decide"], namespace["step"], keep)

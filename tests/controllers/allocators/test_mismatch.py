@@ -214,9 +214,9 @@ def _mismatches(rng: np.random.Generator, n_f: int, n: int, scale: float, kind: 
 def _path(al: MismatchAllocator, path: str) -> None:
     """Force one per-step path: the unrolled bound (as built for bandwidth_3) or the forms."""
     if path == "unrolled":
-        assert al._totals is not None  # bandwidth_3's choices are few: the bound is unrolled
+        assert al._unrolled is not None  # bandwidth_3's choices are few: the bound is unrolled
     else:
-        al._totals = None
+        al._unrolled = None
         assert al._problem.table is not None
         al._forms = choice_forms(al._w, al._problem.table)
 
@@ -261,7 +261,7 @@ def test_closed_loop_with_the_unrolled_bound_equals_the_table_path():
         for a, s in specs.items():
             fast[a].reset(s)
             table[a].reset(s)
-            table[a]._forms = table[a]._totals = None  # Problem 7.1 from the table every step
+            table[a]._forms = table[a]._unrolled = None  # Problem 7.1 from the table every step
         while env.agents:
             acts = {a: ctrls[a].act(obs[a]) for a in env.agents}
             for a in env.agents:
