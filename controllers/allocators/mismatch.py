@@ -171,7 +171,9 @@ class MismatchAllocator:
         self._two, self._one, self._row = struct.Struct(f"{2 * n}d"), struct.Struct(f"{n}d"), 8 * n
         self._forms: np.ndarray | None = None
         self._unrolled: Unrolled | None = None
-        self._kept_delays: list[tuple[int, ...]] = []
+        self._kept_delays: list[tuple[int, ...]] = []  # (their 0/1 reallocation, their shares)
+        self._kept_moved: list[int] = []
+        self._kept_shares: list[np.ndarray] = []
         self.reallocations = 0
         self.calls = 0
         if n_f == 0:
@@ -215,6 +217,8 @@ class MismatchAllocator:
         if built is not None:
             self._unrolled = built
             self._kept_delays = [self._problem.choices[i] for i in built.kept]
+            self._kept_moved = [int(d != self.equal_delays) for d in self._kept_delays]
+            self._kept_shares = [self._new_shares(d) for d in self._kept_delays]
         elif table is not None and len(table) * (n_f * model.n) ** 2 <= FORM_LIMIT:
             self._forms = choice_forms(self._w, table)
 
@@ -264,8 +268,10 @@ class MismatchAllocator:
         unrolled = self._unrolled
         if unrolled is not None:
             i = unrolled.step(today, k, held, data)
-            if i >= 0:
-                return self._shares(self._kept_delays[i])
+            if i >= 0:  # (as _shares, with the choice's shares and counter at hand)
+                self.delays = self._kept_delays[i]
+                self.reallocations += self._kept_moved[i]
+                return self._kept_shares[i]
         return self._shares(self.choice(self.u))
 
     @property
@@ -352,15 +358,15 @@ class MismatchAllocator:
         self.delays = delays
         self.reallocations += int(delays != self.equal_delays)
         out = self._shares_of.get(delays)
-        if out is None:
-            assert self._spec is not None
-            spec = self._spec
-            out = np.zeros_like(self._equal)
-            out[: self.n_followers] = shares_for_delays(
-                delays, self._packets, spec.dt, spec.bandwidth
-            )
-            out.flags.writeable = False  # handed out as is: callers cannot corrupt the cache
-            self._shares_of[delays] = out
+        return self._new_shares(delays) if out is None else out
+
+    def _new_shares(self, delays: tuple[int, ...]) -> np.ndarray:
+        assert self._spec is not None
+        spec = self._spec
+        out = np.zeros_like(self._equal)
+        out[: self.n_followers] = shares_for_delays(delays, self._packets, spec.dt, spec.bandwidth)
+        out.flags.writeable = False  # handed out as is: callers cannot corrupt the cache
+        self._shares_of[delays] = out
         return out
 
     def counters(self) -> dict[str, float]:
