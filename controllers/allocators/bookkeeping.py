@@ -118,9 +118,9 @@ class DelayBook:
         if step > 0:
             sent = step - 1
             for j, d in enumerate(delays):
-                d = int(d)
                 if 1 <= d < cap:  # (arrival > the last read: never late here)
-                    due[(sent + d) % cap].append((sent + d, sent, j))
+                    arrival = sent + int(d)
+                    due[arrival % cap].append((arrival, sent, j))
         if plan.dtype is not _F64 or plan.shape != self._shape:
             data = self.remember_plan(step, plan)  # (first plan, conversion or a bad shape)
         else:
@@ -132,10 +132,9 @@ class DelayBook:
         if bucket:
             due[step % cap] = []
             held, sent_at = self._held, self._sent
-            for entry in bucket:
-                arrival, sent, j = entry
+            for arrival, sent, j in bucket:
                 if arrival > step:  # a later lap of the ring's buckets (a send recorded ahead)
-                    due[step % cap].append(entry)
+                    due[step % cap].append((arrival, sent, j))
                 elif sent > held[j]:
                     held[j] = sent
                     if sent_at[sent % cap] == sent:  # (else it left the ring: the last one stays)

@@ -153,6 +153,7 @@ class MismatchAllocator:
         self.n_followers = n_f
         dt, k_bytes, band = spec.dt, spec.packet_bytes, spec.bandwidth
         self._packets = np.full(n_f, k_bytes)
+        self._unpadded = spec.max_followers == n_f  # (else the delays of empty slots follow)
         self._equal = equal_shares(spec)
         self._equal.flags.writeable = False
         lo = max(1, int(delivery_steps(k_bytes, band, dt)))  # the whole of B for one follower
@@ -253,7 +254,8 @@ class MismatchAllocator:
         book = self.book
         # the message sent at k − 1 travels with the delays the env reports now; the book keeps
         # today's plan (as bytes) and reads what has arrived by t_k
-        today, held = book.advance(k, obs["follower_delays"].tolist()[:n_f], plan)
+        delays = obs["follower_delays"].tolist()
+        today, held = book.advance(k, delays if self._unpadded else delays[:n_f], plan)
         if n_f == 0:
             return self._equal
         if -1 in held:  # a follower holds none of my plans yet
