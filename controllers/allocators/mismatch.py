@@ -146,7 +146,14 @@ class MismatchAllocator:
         self._spec: AgentSpec | None = None
 
     def reset(self, spec: AgentSpec, seed: int | None = None) -> None:
-        """Precompute W(σ) for every candidate delay (Theorem 7.1) and clear the buffer."""
+        """Precompute W(σ) for every candidate delay (Theorem 7.1) and clear the buffer.
+
+        Resetting for the same (frozen) spec object again keeps W(σ), Problem 7.1 and its
+        unrolled code, and only clears the episode's state (the delay book, ε̄, the counters).
+        """
+        if spec is self._spec:
+            self._new_episode()
+            return
         st = self.settings
         self._spec = spec
         n_f = len(spec.followers)
@@ -222,6 +229,14 @@ class MismatchAllocator:
             self._kept_shares = [self._new_shares(d) for d in self._kept_delays]
         elif table is not None and len(table) * (n_f * model.n) ** 2 <= FORM_LIMIT:
             self._forms = choice_forms(self._w, table)
+
+    def _new_episode(self) -> None:
+        """Clear what an episode changes (the delay book, ε̄, the counters)."""
+        self.delays = self.equal_delays
+        self._u = np.zeros(self.n_followers * self._n)
+        self._samples = None
+        self.book = DelayBook(self.n_followers, capacity=self.book.capacity)
+        self.reallocations = self.calls = 0
 
     def _build_unrolled(self) -> Unrolled | None:
         assert self._spec is not None

@@ -301,3 +301,22 @@ def test_first_within_tie_rejects_what_problem71_rejects():
     assert first_within_tie([3.0, 0.0, 0.0]) == 1  # zero bounds tie exactly: the first
     for bad in ([1.0, -1e-300], [1.0, math.nan], [math.inf, 2.0], [math.nan, 2.0]):
         assert first_within_tie(bad) == -1
+
+
+def test_reset_for_the_same_spec_starts_a_clean_episode():
+    """A second reset with the same spec keeps W(σ) and the unrolled code, not the episode."""
+    spec = _spec()
+    used, fresh = MismatchAllocator(), MismatchAllocator()
+    used.reset(spec)
+    unrolled = used._unrolled
+    for seed in (0, 1):
+        rng = np.random.default_rng(seed)
+        used.reset(spec)
+        fresh.reset(_spec())  # another spec object: everything rebuilt
+        for k in range(25):
+            plan = rng.normal(0.0, 3.0, (spec.horizon_steps + 1, 4))
+            obs = _obs(k, (int(rng.integers(2, 9)), int(rng.integers(2, 9))))
+            np.testing.assert_array_equal(used.allocate(obs, plan), fresh.allocate(obs, plan))
+            assert used.delays == fresh.delays
+        assert used.counters() == fresh.counters() and used.calls == fresh.calls == 25
+    assert used._unrolled is unrolled
