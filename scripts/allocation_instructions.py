@@ -99,6 +99,7 @@ for rep in range(reps):
         obs, *_ = env.step(acts)
 """
 
+
 def instructions(what: str, reps: int, jitter: int, source: str, copies: int) -> tuple[int, int]:
     """(total instructions, calls or steps per repeat) of one child run."""
     body = ALLOCATE if what == "allocate" else LOOP
