@@ -7,7 +7,9 @@ Two figures, each as the difference of a short and a long run under ``valgrind -
   (observation, plan) of every vehicle-step of a bandwidth_3 episode with 0-2 steps of jitter;
 - ``loop``: instructions per step of the closed loop of ``drhc-bench perf --only allocation``
   (``delayed_drhc`` on bandwidth_3 with jitter), without an allocator and with ``mismatch``,
-  and their ratio (the benchmark's ratio, counted rather than timed)::
+  and their ratio (the benchmark's ratio, counted rather than timed);
+- ``env``: instructions per ``env.step`` alone, replaying one episode's recorded actions, with the
+  env's equal split and with the mismatch allocator's shares (what the env adds for them)::
 
     OPENBLAS_NUM_THREADS=1 python scripts/allocation_instructions.py
     python scripts/allocation_instructions.py --only allocate --source /tmp/main-checkout
