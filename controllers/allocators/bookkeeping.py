@@ -25,6 +25,7 @@ import math
 import numpy as np
 
 _F64 = np.dtype(np.float64)
+_NDARRAY = np.ndarray
 
 
 class DelayBook:
@@ -109,7 +110,7 @@ class DelayBook:
         Returns:
             The plan's bytes (see :meth:`remember_plan`) and :meth:`held_list` (step).
         """
-        if step != self._read + 1 or self._late or type(plan) is not np.ndarray:
+        if step != self._read + 1 or self._late or type(plan) is not _NDARRAY:
             if step > 0:
                 self.record(step - 1, delays)
             data = self.remember_plan(step, plan)
@@ -121,24 +122,26 @@ class DelayBook:
                 if 1 <= d < cap:  # (arrival > the last read: never late here)
                     arrival = sent + int(d)
                     due[arrival % cap].append((arrival, sent, j))
+        slot = step % cap
         if plan.dtype is not _F64 or plan.shape != self._shape:
             data = self.remember_plan(step, plan)  # (first plan, conversion or a bad shape)
         else:
             data = plan.tobytes()
-            self._ring[step % cap] = data
-            self._sent[step % cap] = step
+            self._ring[slot] = data
+            self._sent[slot] = step
         self._read = step
-        bucket = due[step % cap]
+        bucket = due[slot]
         if bucket:
-            due[step % cap] = []
+            due[slot] = []
             held, sent_at = self._held, self._sent
             for arrival, sent, j in bucket:
                 if arrival > step:  # a later lap of the ring's buckets (a send recorded ahead)
-                    due[step % cap].append((arrival, sent, j))
+                    due[slot].append((arrival, sent, j))
                 elif sent > held[j]:
                     held[j] = sent
-                    if sent_at[sent % cap] == sent:  # (else it left the ring: the last one stays)
-                        self._held_data[j] = self._ring[sent % cap]
+                    b = sent % cap
+                    if sent_at[b] == sent:  # (else it left the ring: the last one stays)
+                        self._held_data[j] = self._ring[b]
         return data, self._held
 
     def record(self, step: int, delays: np.ndarray | list[float]) -> None:
