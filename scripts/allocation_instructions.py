@@ -66,7 +66,7 @@ import copy
 from controllers.allocators.benchmark import _Loop
 loop = _Loop(overrides, "mismatch" if what.endswith("mismatch") else None)
 loop.episode()  # warm-up: the QPs of every coupling pattern are built
-env, specs, ctrls = loop.env, loop.specs, loop.ctrls
+env, specs = loop.env, loop.specs
 for a, al in loop.allocs.items():
     al.reset(specs[a], 0)
 fresh = [copy.deepcopy(loop.allocs) for _ in range(copies)]  # reset outside the count, as timed
@@ -75,12 +75,7 @@ if record:  # the actions of one episode, replayed into env.step alone
     obs, _ = env.reset(seed=0)
     allocs, script = fresh.pop(), []
     while env.agents:
-        acts = {}
-        for a in env.agents:
-            act = ctrls[a].act(obs[a])
-            if allocs:
-                act["alloc"] = allocs[a].allocate(obs[a], act["plan"])
-            acts[a] = act
+        acts = loop.actions(obs, allocs)
         script.append(acts)
         obs, *_ = env.step(acts)
 print("CALLS", env.max_steps)
@@ -92,13 +87,7 @@ for rep in range(reps):
         continue
     allocs = fresh[rep]
     while env.agents:
-        acts = {}
-        for a in env.agents:
-            act = ctrls[a].act(obs[a])
-            if allocs:
-                act["alloc"] = allocs[a].allocate(obs[a], act["plan"])
-            acts[a] = act
-        obs, *_ = env.step(acts)
+        obs, *_ = env.step(loop.actions(obs, allocs))
 """
 
 

@@ -37,6 +37,16 @@ class _Loop:
             else {}
         )
 
+    def actions(self, obs: dict[str, Any], allocs: dict[str, Any]) -> dict[str, Any]:
+        """One step's actions: each controller's, with its allocator's shares (Alg. 7.1) if any."""
+        acts = {}
+        for a in self.env.agents:
+            act = self.ctrls[a].act(obs[a])
+            if allocs:
+                act["alloc"] = allocs[a].allocate(obs[a], act["plan"])
+            acts[a] = act
+        return acts
+
     def episode(self) -> tuple[float, float]:
         """(CPU ms, wall ms) per step of one episode."""
         env = self.env
@@ -45,17 +55,10 @@ class _Loop:
             al.reset(self.specs[a], 0)
         # The controllers are not reset on purpose: reset() drops their built QPs, and this times
         # the steady loop. For these LTI controllers the kept _prev only seeds the fallback.
-        ctrls, allocs = self.ctrls, self.allocs
         cpu, wall = time.process_time(), time.perf_counter()
         steps = 0
         while env.agents:
-            acts = {}
-            for a in env.agents:
-                act = ctrls[a].act(obs[a])
-                if allocs:
-                    act["alloc"] = allocs[a].allocate(obs[a], act["plan"])
-                acts[a] = act
-            obs, *_ = env.step(acts)
+            obs, *_ = env.step(self.actions(obs, self.allocs))
             steps += 1
         cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
         return cpu / steps * 1e3, wall / steps * 1e3
