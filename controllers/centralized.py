@@ -15,7 +15,7 @@ each vehicle with every leader aligned at age 0 (``LeaderTerm(slot, delay=0, tai
 LTI fleets are solved as one dense condensed QP (states eliminated with the exact ZOH
 discretization; the unconstrained optimum K θ is used whenever it is feasible, DAQP otherwise —
 the structure of :class:`~controllers.qp.CondensedQP`); nonlinear fleets as one multiple-shooting
-NLP (:class:`~controllers.nlp.ShootingNLP`, the simulator's RK4 discretization).
+NLP (:class:`~controllers.shooting.ShootingNLP`, the simulator's RK4 discretization).
 
 This is the only controller that reads ``env.state()``: the runner hands it the env through
 ``bind_env(env)``. Every vehicle has its own :class:`Centralized` instance; they share one fleet
@@ -38,8 +38,8 @@ from controllers.condensing import LiftedDynamics, SpeedBound, WeightRoots, cond
 from controllers.cost import CostBlock, LeaderTerm, cost_blocks
 from controllers.daqp_qp import CondensedSolves
 from controllers.fallback import shifted_plan
-from controllers.nlp import ShootingNLP
 from controllers.qp import satisfies_bounds
+from controllers.shooting import ShootingNLP
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.models import LTIModel, VehicleModel
 from drhc_env.spec import AgentSpec

@@ -69,7 +69,7 @@ def stage_function(model: VehicleModel, dt: float, width: int) -> tuple[Any, boo
         return hit
     import casadi as ca
 
-    from controllers.nlp import discrete_dynamics
+    from controllers.shooting import discrete_dynamics
 
     n, m = model.n, model.m
     step = discrete_dynamics(model, dt)

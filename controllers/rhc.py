@@ -33,7 +33,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from controllers.nlp import SQP_OPTIONS
+from controllers.shooting import SQP_OPTIONS
 from controllers.terminal import shared_terminal_penalty
 from drhc_env.controller import ControllerError, settings_from
 from drhc_env.models.backend import casadi_ops
@@ -44,7 +44,7 @@ SQP: dict[str, Any] = {
     "qpsol_options": {**SQP_OPTIONS["qpsol_options"], "max_iter": 200},
     "max_iter": 30,
 }
-"""The DRHC back-end's silent ``sqpmethod`` options (:data:`controllers.nlp.SQP_OPTIONS`) with
+"""The DRHC back-end's silent ``sqpmethod`` options (:data:`controllers.shooting.SQP_OPTIONS`) with
 this controller's own iteration limits: 30 SQP and 200 QP iterations."""
 
 

@@ -8,7 +8,7 @@ For each time t_s = s δ of the plan (s = 1 … S) and each position axis p, sol
 
 with the nominal trajectory x(·, u_0) a decision variable too (so the tube holds around any
 plan). Inputs are piecewise constant over δ (the DRHC's zero-order hold) and the dynamics are the
-controllers' own discretization F_δ (RK4 substeps, :func:`controllers.nlp.discrete_dynamics`).
+controllers' own discretization F_δ (RK4 substeps, :func:`controllers.shooting.discrete_dynamics`).
 The problem is swap-symmetric ((x, u_0) ↔ (y, u)), so the maximum of ξ_p(x) − ξ_p(y) is the same
 and the tube is |ξ(t) − ξ_plan(t)| < α(t) (5.27).
 
@@ -285,7 +285,7 @@ def _build(
     """The NLP of (5.23) for t_s = s δ: w = [x(0), u_0 (s·m), u (s·m)], p = [axis weight, d μ]."""
     import casadi as ca
 
-    from controllers.nlp import discrete_dynamics
+    from controllers.shooting import discrete_dynamics
 
     n, m, npos = model.n, model.m, len(model.position_index)
     bounded = [i for i in range(n) if np.isfinite(xb[i]).any()]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from controllers import nlp
+from controllers import nlp, shooting
 from controllers.cost import LeaderTerm, aligned_references, coupling_pattern, stack_theta
 from controllers.drhc import DRHCController
 from controllers.qp import CondensedQP
@@ -219,9 +219,9 @@ def test_failed_solve_returns_unsuccessful_solution_or_is_rescued(monkeypatch):
     spec = env.agent_spec("vehicle_1")
     o = obs["vehicle_1"]
     empty = np.zeros((0, 6))
-    monkeypatch.setitem(nlp.SQP_OPTIONS, "max_iter", 1)  # SQP cannot converge in one step
+    monkeypatch.setitem(shooting.SQP_OPTIONS, "max_iter", 1)  # SQP cannot converge in one step
     for rescue in (False, True):
-        monkeypatch.setattr(nlp, "SQP_RESCUE", rescue)
+        monkeypatch.setattr(shooting, "SQP_RESCUE", rescue)
         prob = nlp.NonlinearProblem(spec, spec.model, spec.P, (), DRHCSettings())
         th = stack_theta(o["state"], o["target"], np.zeros((0, 11, 6)), empty, empty, empty)
         sol = prob.solve(th, o["state"])  # never raises
