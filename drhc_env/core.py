@@ -80,11 +80,17 @@ def vehicle_errors(links: LinkTable, x: np.ndarray, s: np.ndarray, zero: bool) -
         s: S as its diagonal (1-D) or a matrix (:func:`weights`).
         zero: ``uncoupled(links, s)``.
     """
-    if zero:
-        flat = x.reshape(-1)
-        if flat.dot(flat) < SMALL_STATES:  # False for NaN and inf
-            return np.zeros(len(x))
+    if errors_vanish(x, zero):
+        return np.zeros(len(x))
     return links.per_receiver(quadratic(links.differences(x) - links.offset, s))
+
+
+def errors_vanish(x: np.ndarray, zero: bool) -> bool:
+    """Whether every E^i(x) is an exact +0: ``zero`` (:func:`uncoupled`) and moderate states."""
+    if not zero:
+        return False
+    flat = x.reshape(-1)
+    return bool(flat.dot(flat) < SMALL_STATES)  # False for NaN and inf
 
 
 def scenario_config(scenario: ScenarioConfig | str, overrides: dict[str, Any]) -> ScenarioConfig:
@@ -309,11 +315,8 @@ class FleetCore:
         return vehicle_errors(self.links, x, self._S, self._uncoupled)
 
     def _errors_vanish(self, x: np.ndarray) -> bool:
-        """Whether every E^i(x) is an exact +0: S = 0, moderate states (:func:`vehicle_errors`)."""
-        if not self._uncoupled:
-            return False
-        flat = x.reshape(-1)
-        return bool(flat.dot(flat) < SMALL_STATES)
+        """Whether every E^i(x) is an exact +0 (:func:`errors_vanish`)."""
+        return errors_vanish(x, self._uncoupled)
 
     def _formation_error(self, x: np.ndarray) -> float:
         """Σ_i E^i(t), eq. 4.9."""
