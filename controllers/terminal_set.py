@@ -258,18 +258,12 @@ class TerminalRows:
         a_z: C Γ_N padded to z (faces, nz), then the tails' C Γ_d on their V.
         a_theta: The map of θ (faces, nθ): C Φ_N on x_0, −C on x^c_N; for a tail C A^d on
             y_0 and −C on x^{c,j}.
-        rhs: d (faces,), repeated per tail.
-        own_rows: How many of the rows are the own x_N's (the rest are the tails').
+        rhs: d (faces,), repeated per tail (the own x_N's rows first).
     """
 
     a_z: np.ndarray
     a_theta: np.ndarray
     rhs: np.ndarray
-    own_rows: int = -1
-
-    def __post_init__(self) -> None:
-        if self.own_rows < 0:
-            object.__setattr__(self, "own_rows", len(self.rhs))
 
     def upper(self, theta: np.ndarray) -> np.ndarray:
         """Right-hand sides d − a_θ θ of this step."""
@@ -335,4 +329,4 @@ def condensed_rows(
         a_theta[rows, tail.y0_col : tail.y0_col + n] = c @ tail.power
         a_theta[rows, tail.xc_col : tail.xc_col + n] -= c
     rhs = np.tile(np.asarray(ts.rhs), 1 + len(tails))
-    return TerminalRows(a_z, a_theta, rhs, faces)
+    return TerminalRows(a_z, a_theta, rhs)

@@ -49,7 +49,6 @@ def test_rows_are_the_own_and_the_tails_ends_by_hand(setup):
     qp = CondensedQP(spec, model, ctrl.P, PATTERN, 16, 1, ts, True)
     own_only = CondensedQP(spec, model, ctrl.P, PATTERN, 16, 1, ts, False)
     faces = len(ts.rows)
-    assert qp.terminal.own_rows == own_only.terminal.own_rows == faces
     assert len(qp.terminal.rhs) == 3 * faces and len(own_only.terminal.rhs) == faces
     rng = np.random.default_rng(0)
     m, n_h = model.m, spec.horizon_steps
